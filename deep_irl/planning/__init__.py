@@ -1,0 +1,24 @@
+"""Planning: batched, differentiable soft value iteration and expected visitations.
+
+Public API: :func:`soft_value_iteration` -> :class:`SoftPlan`, :func:`expected_visitation`,
+:func:`log_partition`, :func:`maxent_loss`, :func:`demo_log_likelihood`, :class:`Starts`,
+:class:`Trajectories`.
+"""
+
+from deep_irl.planning.objectives import demo_log_likelihood, maxent_loss
+from deep_irl.planning.soft_vi import ConvergenceWarning, SoftPlan, soft_backup, soft_value_iteration
+from deep_irl.planning.trajectories import Trajectories
+from deep_irl.planning.visitation import Starts, expected_visitation, log_partition
+
+__all__ = [
+    "ConvergenceWarning",
+    "SoftPlan",
+    "Starts",
+    "Trajectories",
+    "demo_log_likelihood",
+    "expected_visitation",
+    "log_partition",
+    "maxent_loss",
+    "soft_backup",
+    "soft_value_iteration",
+]

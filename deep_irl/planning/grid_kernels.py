@@ -1,0 +1,183 @@
+"""Fused stencil kernels for deterministic grid maps (no (B, A, H, W) tensors per step).
+
+Two recursions use them:
+
+* log space: V_t = r + LSE_a [V_{t+1}(s + m_a) + mask_a(s)] and the matching forward pass
+  d_{t+1}(s') = exp(V_{t+1}(s') + LSE_a [X(s' - m_a) + mask'_a(s')]) with X = log(d) - (V_t - r),
+  an exact rewrite of d_{t+1}(s') = sum_{(s, a) -> s'} d_t(s) pi_t(a|s) for deterministic moves;
+* partition (Z) space: sums of shifted views weighted by 0/1 masks.
+
+Masks: a shifted view of a padded array already gives "nothing" off the map, and impassable cells
+hold NEG (log) or 0 (Z); only the corner rule of diagonal moves and, for ``invalid="stay"``, the
+extra weight of the stay action need explicit tensors. ``torch.compile`` can fuse each step into
+one loop (``compile=True`` in the planner).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+import torch.nn.functional as F
+
+from deep_irl.mdp import GridMDP
+
+# A finite stand-in for -inf: CPU kernels (eager exp, inductor's generated loops) are many
+# times slower on infinities. Sums of a few of these stay finite in float32.
+NEG = -1e30
+EXP_FLOOR = -80.0  # exp(-80) ~ 1.8e-35: a normal float32, and negligible next to exp(0)
+LOG_FLOOR = 1e-37  # smallest argument passed to log (normal in float32)
+
+
+@dataclass
+class GridStencil:
+    """Per-(MDP, dtype) constants of the fused kernels."""
+
+    moves: tuple[tuple[int, int], ...]
+    corner: torch.Tensor | None  # (n_diag, B, H, W) 0/1: corner rule at the source cell
+    corner_rev: torch.Tensor | None  # same rule indexed at the target cell (reverse move)
+    log_corner: torch.Tensor | None
+    log_corner_rev: torch.Tensor | None
+    stay_weight: torch.Tensor | None  # (B, H, W): 1 + invalid moves that stay put ("stay" mode)
+    log_stay_weight: torch.Tensor | None
+
+
+def stencil(mdp: GridMDP, dtype: torch.dtype) -> GridStencil:
+    """The cached stencil constants of ``mdp`` for ``dtype``."""
+    cache = mdp.__dict__.setdefault("_cache", {})
+    key = ("stencil", dtype)
+    if key in cache:
+        return cache[key]
+    passable = mdp.state_mask
+    B, H, W = passable.shape
+    pp = F.pad(passable, (1, 1, 1, 1), value=False)
+
+    def at(dr: int, dc: int) -> torch.Tensor:
+        return pp[:, 1 + dr : 1 + dr + H, 1 + dc : 1 + dc + W]
+
+    diags = [m for m in mdp.moves if m[0] != 0 and m[1] != 0]
+    corner = corner_rev = log_corner = log_corner_rev = None
+    if diags:
+        c = torch.stack([at(dr, 0) & at(0, dc) for dr, dc in diags]).to(dtype)
+        cr = torch.stack([at(-dr, 0) & at(0, -dc) for dr, dc in diags]).to(dtype)
+        corner, corner_rev = c, cr
+        log_corner = (1 - c) * NEG  # 0 or NEG
+        log_corner_rev = (1 - cr) * NEG
+    stay_weight = log_stay_weight = None
+    if mdp.invalid == "stay":
+        stay_weight = (1 + (mdp.available & ~mdp.valid).sum(1)).to(dtype) * passable
+        log_stay_weight = torch.log(stay_weight.clamp(min=1))
+    out = GridStencil(
+        tuple(mdp.moves), corner, corner_rev, log_corner, log_corner_rev, stay_weight, log_stay_weight
+    )
+    cache[key] = out
+    return out
+
+
+def _views(xp: torch.Tensor, moves, H: int, W: int, sign: int) -> list[torch.Tensor]:
+    return [xp[:, 1 + sign * dr : 1 + sign * dr + H, 1 + sign * dc : 1 + sign * dc + W] for dr, dc in moves]
+
+
+def lse_stencil(x: torch.Tensor, moves, log_corner, log_stay, sign: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """LSE over the stencil: out(s) = log sum_a exp(x(s + sign * m_a)) with masks; x holds NEG off-states.
+
+    Returns ``(out, empty)``: ``empty`` marks cells where no term is finite (``out`` is 0 there).
+    Exponent arguments are floored at ``EXP_FLOOR`` (a term that small is below float64
+    resolution next to the largest term, which is exp(0)): CPU exp is many times slower on
+    arguments that underflow.
+    """
+    H, W = x.shape[-2:]
+    xp = F.pad(x, (1, 1, 1, 1), value=NEG)
+    views = _views(xp, moves, H, W, sign)
+    if log_stay is not None:
+        views[0] = views[0] + log_stay
+    if log_corner is not None:
+        k = 0
+        for i, (dr, dc) in enumerate(moves):
+            if dr != 0 and dc != 0:
+                views[i] = views[i] + log_corner[k]
+                k += 1
+    m = views[0]
+    for v in views[1:]:
+        m = torch.maximum(m, v)
+    empty = m <= 0.5 * NEG
+    m = m.masked_fill(empty, 0.0)
+    acc = torch.exp(torch.clamp(views[0] - m, min=EXP_FLOOR))
+    for v in views[1:]:
+        acc = acc + torch.exp(torch.clamp(v - m, min=EXP_FLOOR))
+    return (m + torch.log(acc)).masked_fill(empty, 0.0), empty
+
+
+def sum_stencil(z: torch.Tensor, moves, corner, stay, sign: int) -> torch.Tensor:
+    """out(s) = sum_a z(s + sign * m_a) with the same masks; z holds 0 off-states."""
+    H, W = z.shape[-2:]
+    zp = F.pad(z, (1, 1, 1, 1))
+    views = _views(zp, moves, H, W, sign)
+    acc = views[0] * stay if stay is not None else views[0]
+    k = 0
+    for i, (dr, dc) in enumerate(moves[1:], start=1):
+        if dr != 0 and dc != 0:
+            acc = acc + views[i] * corner[k]
+            k += 1
+        else:
+            acc = acc + views[i]
+    return acc
+
+
+# ---------------------------------------------------------------------- log-space steps
+def log_value_step(v_next, reward, terminal_shift, state_mask, terminal, moves, log_corner, log_stay):
+    """V_t for state reward r and deterministic moves (terminal cells: r - ``terminal_shift``).
+
+    ``v_next`` must hold NEG on impassable cells, and so does the result (masking the *input*
+    inside the stencil makes inductor's loop several times slower); the planner zeroes them at
+    the end.
+    """
+    lse, _ = lse_stencil(v_next, moves, log_corner, log_stay, +1)
+    v = torch.where(terminal, reward - terminal_shift, reward + lse)
+    return torch.where(state_mask, v, NEG)
+
+
+def log_visit_step(d, v_t, v_next, reward, live, state_mask, moves, log_corner_rev, log_stay):
+    """d_{t+1} from d_t: pull the policy-weighted mass of every predecessor, in log space."""
+    mass = d * live
+    has = mass > 0
+    x = torch.log(mass.clamp(min=LOG_FLOOR)) - (v_t - reward)
+    x = x.masked_fill(~has, NEG)
+    lse, empty = lse_stencil(x, moves, log_corner_rev, log_stay, -1)
+    arg = v_next + lse
+    out = torch.exp(arg.clamp(min=EXP_FLOOR))
+    return out.masked_fill(empty | (arg < EXP_FLOOR) | ~state_mask, 0.0)
+
+
+# ---------------------------------------------------------------------- partition steps
+def z_value_step(z_next, w_live, goal_term, state_mask, moves, corner, stay):
+    """One normalised backward step: Z_t / m_t, the per-map divisor m_t, and the smallest Z_t on a state.
+
+    Y_t = w * S_t on live cells plus ``goal_term`` (the terminal cells' exp(r(g)) in this step's
+    units, or None); m_t is the per-map maximum of Y_t.
+    """
+    y = w_live * sum_stencil(z_next, moves, corner, stay, +1)
+    if goal_term is not None:
+        y = y + goal_term
+    m = y.reshape(y.shape[0], -1).amax(1)
+    m = torch.where(m > 0, m, torch.ones_like(m))
+    z = y / m.view(-1, 1, 1)
+    return z, m, z.masked_fill(~state_mask, 1.0).amin()
+
+
+def z_visit_step(d, z_t, z_next, w_live, scale, moves, corner_rev, stay):
+    """d_{t+1} = Z_{t+1} * sum over predecessors of d / S_t, with 1 / S_t = w / (Z_t * scale)."""
+    u = d * w_live / torch.where(z_t > 0, z_t * scale, torch.ones_like(z_t))
+    return z_next * sum_stencil(u, moves, corner_rev, stay, -1)
+
+
+_COMPILED: dict = {}
+
+
+def maybe_compiled(fn, compile: bool):
+    """``fn`` or its torch.compile'd version (compiled once per process)."""
+    if not compile:
+        return fn
+    if fn not in _COMPILED:
+        _COMPILED[fn] = torch.compile(fn, dynamic=False)
+    return _COMPILED[fn]
