@@ -1,0 +1,766 @@
+"""Demonstration datasets: one versioned ``.npz`` format for grid maps and for lattices.
+
+A :class:`GridDataset` holds N maps (features (C, H, W), passable, optional goals, optional true
+reward, cell size and origin in metres) and variable-length trajectories (map index, cells as
+(row, col), optional actions). A :class:`LatticeDataset` holds N lattices (node features (S, F),
+a deterministic next-state table (S, A), available actions, terminal nodes) and decisions
+(lattice index, node sequence, actions). docs/data.md documents the keys.
+
+Loading validates everything and fails with a message naming the file, the item and the fix;
+nothing is silently dropped. Both datasets convert to the planner's tensors
+(:class:`~deep_irl.mdp.GridMDP` / :class:`~deep_irl.mdp.TabularMDP` and
+:class:`~deep_irl.planning.Trajectories`) for any subset of maps.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+import torch
+
+from deep_irl.mdp import MOVES_4, MOVES_8, GridMDP, TabularMDP, pad_maps
+from deep_irl.planning import Trajectories
+
+FORMAT_VERSION = 1
+
+
+class DatasetError(ValueError):
+    """A dataset file or object is invalid; the message names the file, the item and the fix."""
+
+
+@dataclass
+class GridDataset:
+    """Grid maps with demonstrations.
+
+    Attributes:
+        features: list of N float32 arrays (C, H_i, W_i).
+        passable: list of N bool arrays (H_i, W_i).
+        feature_names: C names, in channel order.
+        trajectories: list of int arrays (L, 2) of (row, col) cells.
+        traj_map: (n_traj,) map index of each trajectory.
+        actions: optional list of int arrays (L or L - 1,) of action indices (-1: not recorded).
+        goals: optional list of N bool arrays (H_i, W_i) of terminal cells.
+        true_reward: optional list of N float arrays (H_i, W_i) (synthetic worlds; for EVD).
+        cell_size: metres per cell (N,).
+        origin: (N, 2) world (x, y) in metres of the lower-left corner of the map (ROS
+            convention: row H - 1, column 0).
+        connectivity, invalid, slip: the MDP the demonstrations move in.
+        feature_units: optional C unit strings ("m", "1", ...).
+        meta: free-form provenance (generator, seed, ...); JSON-serialisable values.
+    """
+
+    features: list[np.ndarray]
+    passable: list[np.ndarray]
+    feature_names: list[str]
+    trajectories: list[np.ndarray]
+    traj_map: np.ndarray
+    actions: list[np.ndarray] | None = None
+    goals: list[np.ndarray] | None = None
+    true_reward: list[np.ndarray] | None = None
+    cell_size: np.ndarray | None = None
+    origin: np.ndarray | None = None
+    connectivity: int = 8
+    invalid: str = "mask"
+    slip: float = 0.0
+    feature_units: list[str] | None = None
+    meta: dict = field(default_factory=dict)
+    source: str = "<memory>"
+
+    def __post_init__(self) -> None:
+        n = len(self.features)
+        self.traj_map = np.asarray(self.traj_map, dtype=np.int64).reshape(-1)
+        if self.cell_size is None:
+            self.cell_size = np.ones(n)
+        if self.origin is None:
+            self.origin = np.zeros((n, 2))
+        self.cell_size = np.asarray(self.cell_size, dtype=np.float64).reshape(-1)
+        self.origin = np.asarray(self.origin, dtype=np.float64).reshape(-1, 2)
+        self.validate()
+
+    # ------------------------------------------------------------------ basic facts
+    @property
+    def n_maps(self) -> int:
+        return len(self.features)
+
+    @property
+    def n_channels(self) -> int:
+        return len(self.feature_names)
+
+    @property
+    def moves(self) -> tuple[tuple[int, int], ...]:
+        return MOVES_4 if self.connectivity == 4 else MOVES_8
+
+    def __len__(self) -> int:
+        return len(self.trajectories)
+
+    def __repr__(self) -> str:
+        return (
+            f"GridDataset({self.source!r}: {self.n_maps} maps, {len(self)} trajectories, "
+            f"channels {self.feature_names}, connectivity {self.connectivity}, invalid={self.invalid!r}, "
+            f"slip={self.slip})"
+        )
+
+    # ------------------------------------------------------------------ validation
+    def _fail(self, what: str, fix: str) -> None:
+        raise DatasetError(f"{self.source}: {what}. {fix}")
+
+    def validate(self) -> None:
+        """Check shapes, dtypes, values and every trajectory step; raise :class:`DatasetError`."""
+        n = self.n_maps
+        if n == 0:
+            self._fail("the dataset holds no maps", "Add at least one map.")
+        if len(self.trajectories) == 0:
+            self._fail("the dataset holds no trajectories", "Add at least one demonstration.")
+        if self.connectivity not in (4, 8):
+            self._fail(f"connectivity is {self.connectivity}", "Use 4 or 8.")
+        if self.invalid not in ("mask", "stay"):
+            self._fail(f"invalid is {self.invalid!r}", "Use 'mask' or 'stay'.")
+        if not 0.0 <= float(self.slip) < 1.0:
+            self._fail(f"slip is {self.slip}", "Use a probability in [0, 1).")
+        if len(self.passable) != n:
+            self._fail(f"{len(self.passable)} passable masks for {n} maps", "Give one mask per map.")
+        C = len(self.feature_names)
+        if len(set(self.feature_names)) != C:
+            self._fail(f"duplicate feature names {self.feature_names}", "Name each channel once.")
+        if self.feature_units is not None and len(self.feature_units) != C:
+            self._fail(
+                f"{len(self.feature_units)} feature units for {C} channels", "Give one unit per channel."
+            )
+        for name, arrs in (("goals", self.goals), ("true_reward", self.true_reward)):
+            if arrs is not None and len(arrs) != n:
+                self._fail(f"{len(arrs)} {name} arrays for {n} maps", f"Give one {name} array per map.")
+        if (
+            self.cell_size.shape != (n,)
+            or not np.all(np.isfinite(self.cell_size))
+            or np.any(self.cell_size <= 0)
+        ):
+            self._fail("cell_size must be N positive finite numbers", "Give metres per cell for each map.")
+        if self.origin.shape != (n, 2) or not np.all(np.isfinite(self.origin)):
+            self._fail("origin must be (N, 2) finite metres", "Give the world (x, y) of each map's corner.")
+        for i in range(n):
+            f, p = self.features[i], self.passable[i]
+            if not isinstance(f, np.ndarray) or f.ndim != 3 or f.shape[0] != C:
+                self._fail(
+                    f"map {i}: features have shape {getattr(f, 'shape', None)}, expected ({C}, H, W)",
+                    "Store features channel-first, one channel per feature name.",
+                )
+            if not np.issubdtype(f.dtype, np.floating):
+                self._fail(f"map {i}: features have dtype {f.dtype}", "Store features as float32.")
+            if not np.all(np.isfinite(f)):
+                c, r, col = np.argwhere(~np.isfinite(f))[0]
+                self._fail(
+                    f"map {i}: feature {self.feature_names[c]!r} is {f[c, r, col]} at cell ({r}, {col})",
+                    "Replace NaN/inf features (e.g. clip distances) before saving.",
+                )
+            if not isinstance(p, np.ndarray) or p.dtype != bool or p.shape != f.shape[1:]:
+                self._fail(
+                    f"map {i}: passable has shape {getattr(p, 'shape', None)} and dtype "
+                    f"{getattr(p, 'dtype', None)}, expected bool {f.shape[1:]}",
+                    "Give a bool mask of the map's size.",
+                )
+            if not p.any():
+                self._fail(f"map {i} has no passable cell", "Remove the map or fix its mask.")
+            if self.goals is not None:
+                g = self.goals[i]
+                if g.dtype != bool or g.shape != p.shape:
+                    self._fail(f"map {i}: goals must be a bool {p.shape} mask", "Fix the goals array.")
+                if np.any(g & ~p):
+                    r, c = np.argwhere(g & ~p)[0]
+                    self._fail(f"map {i}: goal cell ({r}, {c}) is impassable", "Goals must be passable.")
+            if self.true_reward is not None:
+                tr = self.true_reward[i]
+                if tr.shape != p.shape or not np.all(np.isfinite(tr)):
+                    self._fail(f"map {i}: true_reward must be finite with shape {p.shape}", "Fix it.")
+        if self.traj_map.shape != (len(self.trajectories),):
+            self._fail(
+                f"{self.traj_map.shape[0]} map indices for {len(self.trajectories)} trajectories",
+                "Give one map index per trajectory.",
+            )
+        if self.actions is not None and len(self.actions) != len(self.trajectories):
+            self._fail(
+                f"{len(self.actions)} action arrays for {len(self.trajectories)} trajectories", "Fix it."
+            )
+        for j in range(len(self.trajectories)):
+            self._validate_trajectory(j)
+
+    def _validate_trajectory(self, j: int) -> None:
+        cells = self.trajectories[j]
+        m = int(self.traj_map[j])
+        where = f"trajectory {j}"
+        if not 0 <= m < self.n_maps:
+            self._fail(f"{where} names map {m}, outside 0..{self.n_maps - 1}", "Fix its map index.")
+        if not isinstance(cells, np.ndarray) or cells.ndim != 2 or cells.shape[1] != 2 or len(cells) == 0:
+            self._fail(f"{where}: cells must be a non-empty (L, 2) array of (row, col)", "Fix its shape.")
+        if not np.issubdtype(cells.dtype, np.integer):
+            self._fail(f"{where}: cells have dtype {cells.dtype}", "Store cells as integers.")
+        p = self.passable[m]
+        H, W = p.shape
+        goals = self.goals[m] if self.goals is not None else None
+        valid_steps = {mv for mv in self.moves}
+        for k, (r, c) in enumerate(cells):
+            if not (0 <= r < H and 0 <= c < W):
+                self._fail(
+                    f"{where} step {k}: cell ({r}, {c}) is off map {m} of size {H} x {W}",
+                    "Snap the path to the map or crop it.",
+                )
+            if not p[r, c]:
+                self._fail(f"{where} step {k}: cell ({r}, {c}) of map {m} is impassable", "Fix the path.")
+            if goals is not None and goals[r, c] and k < len(cells) - 1:
+                self._fail(
+                    f"{where} step {k}: the path continues after reaching goal ({r}, {c})",
+                    "End trajectories at their goal.",
+                )
+            if k == 0:
+                continue
+            pr, pc = cells[k - 1]
+            dr, dc = int(r - pr), int(c - pc)
+            ok = (dr, dc) in valid_steps
+            if ok and dr != 0 and dc != 0:
+                ok = bool(p[pr + dr, pc] and p[pr, pc + dc])
+            if not ok:
+                self._fail(
+                    f"{where} step {k}: move ({pr}, {pc}) -> ({r}, {c}) is not allowed with "
+                    f"{self.connectivity}-connectivity (no corner cutting)",
+                    "Densify the path into single valid moves.",
+                )
+        if self.actions is not None:
+            acts = np.asarray(self.actions[j])
+            L = len(cells)
+            if acts.ndim != 1 or len(acts) not in (L, L - 1):
+                self._fail(
+                    f"{where}: {len(acts)} actions for {L} cells", "Give one action per cell or one fewer."
+                )
+            A = len(self.moves)
+            for k, a in enumerate(acts):
+                if a == -1:
+                    continue
+                if not 0 <= a < A:
+                    self._fail(f"{where} step {k}: action {a} outside 0..{A - 1}", "Fix the action index.")
+                if self.slip == 0.0 and k + 1 < L:
+                    dr, dc = self.moves[a]
+                    moved = tuple(int(x) for x in cells[k + 1] - cells[k])
+                    if moved != (dr, dc) and not (self.invalid == "stay" and moved == (0, 0)):
+                        self._fail(
+                            f"{where} step {k}: action {a} {self.moves[a]} does not lead from "
+                            f"{tuple(cells[k])} to {tuple(cells[k + 1])}",
+                            "Fix the action or the cells.",
+                        )
+
+    # ------------------------------------------------------------------ subsets
+    def subset(self, map_indices: Sequence[int]) -> GridDataset:
+        """The maps ``map_indices`` (in that order) and their trajectories, re-indexed."""
+        idx = [int(i) for i in map_indices]
+        new_index = {m: k for k, m in enumerate(idx)}
+        keep = [j for j in range(len(self)) if int(self.traj_map[j]) in new_index]
+        pick = lambda xs: None if xs is None else [xs[i] for i in idx]  # noqa: E731
+        return GridDataset(
+            features=[self.features[i] for i in idx],
+            passable=[self.passable[i] for i in idx],
+            feature_names=list(self.feature_names),
+            trajectories=[self.trajectories[j] for j in keep],
+            traj_map=np.array([new_index[int(self.traj_map[j])] for j in keep], dtype=np.int64),
+            actions=None if self.actions is None else [self.actions[j] for j in keep],
+            goals=pick(self.goals),
+            true_reward=pick(self.true_reward),
+            cell_size=self.cell_size[idx],
+            origin=self.origin[idx],
+            connectivity=self.connectivity,
+            invalid=self.invalid,
+            slip=self.slip,
+            feature_units=self.feature_units,
+            meta=dict(self.meta),
+            source=self.source,
+        )
+
+    def split(self, fractions: Sequence[float] = (0.7, 0.15, 0.15), seed: int = 0) -> tuple[GridDataset, ...]:
+        """Split *by map* (no map is shared between parts), shuffled with ``seed``."""
+        return tuple(self.subset(ix) for ix in split_indices(self.n_maps, fractions, seed))
+
+    # ------------------------------------------------------------------ tensors for the planner
+    def mdp(self, map_indices: Sequence[int] | None = None, device: str | torch.device = "cpu") -> GridMDP:
+        """A padded :class:`GridMDP` of the maps ``map_indices`` (all by default)."""
+        idx = range(self.n_maps) if map_indices is None else [int(i) for i in map_indices]
+        passable = pad_maps([torch.from_numpy(self.passable[i]) for i in idx])
+        goals = None
+        if self.goals is not None:
+            goals = pad_maps([torch.from_numpy(self.goals[i]) for i in idx])
+        return GridMDP(
+            passable.to(device),
+            self.connectivity,
+            self.invalid,
+            self.slip,
+            None if goals is None else goals.to(device),
+        )
+
+    def feature_tensor(
+        self, map_indices: Sequence[int] | None = None, device: str | torch.device = "cpu"
+    ) -> torch.Tensor:
+        """Features of the maps as one padded (B, C, H, W) float32 tensor (padding holds 0)."""
+        idx = range(self.n_maps) if map_indices is None else [int(i) for i in map_indices]
+        return pad_maps([torch.from_numpy(self.features[i].astype(np.float32)) for i in idx], value=0.0).to(
+            device
+        )
+
+    def reward_tensor(self, map_indices: Sequence[int] | None = None, device: str | torch.device = "cpu"):
+        """True rewards (B, H, W) of the maps, padded with 0 (None without a true reward)."""
+        if self.true_reward is None:
+            return None
+        idx = range(self.n_maps) if map_indices is None else [int(i) for i in map_indices]
+        return pad_maps(
+            [torch.from_numpy(self.true_reward[i].astype(np.float32)) for i in idx], value=0.0
+        ).to(device)
+
+    def trajectory_tensor(
+        self, map_indices: Sequence[int] | None = None, device: str | torch.device = "cpu"
+    ) -> Trajectories:
+        """The trajectories on the maps ``map_indices`` as :class:`Trajectories` (flat indices into
+        the padded batch, map index = position in ``map_indices``)."""
+        idx = list(range(self.n_maps)) if map_indices is None else [int(i) for i in map_indices]
+        pos = {m: k for k, m in enumerate(idx)}
+        W = max(self.passable[i].shape[1] for i in idx)
+        states, batch, actions = [], [], []
+        for j in range(len(self)):
+            m = int(self.traj_map[j])
+            if m not in pos:
+                continue
+            cells = self.trajectories[j]
+            states.append((cells[:, 0] * W + cells[:, 1]).tolist())
+            batch.append(pos[m])
+            if self.actions is not None:
+                actions.append(np.asarray(self.actions[j]).tolist())
+        if not states:
+            raise DatasetError(f"{self.source}: no trajectories on maps {idx}")
+        return Trajectories.from_lists(states, batch, actions if self.actions is not None else None, device)
+
+    # ------------------------------------------------------------------ disk
+    def save(self, path: str | os.PathLike) -> None:
+        """Write the dataset to ``path`` (.npz) atomically."""
+        n = self.n_maps
+        shapes = np.array([p.shape for p in self.passable], dtype=np.int64)
+        arrays = {
+            "format_version": np.array(FORMAT_VERSION),
+            "kind": np.array("grid"),
+            "feature_names": np.array(self.feature_names, dtype=str),
+            "map_shape": shapes,
+            "features": pad_maps(
+                [torch.from_numpy(f.astype(np.float32)) for f in self.features], 0.0
+            ).numpy(),
+            "passable": pad_maps([torch.from_numpy(p) for p in self.passable]).numpy(),
+            "cell_size": self.cell_size,
+            "origin": self.origin,
+            "connectivity": np.array(self.connectivity),
+            "invalid": np.array(self.invalid),
+            "slip": np.array(float(self.slip)),
+            "traj_map": self.traj_map,
+            "traj_offsets": np.cumsum([0] + [len(t) for t in self.trajectories]).astype(np.int64),
+            "traj_cells": np.concatenate(self.trajectories).astype(np.int64),
+            "meta_json": np.array(_json_dumps(self.meta)),
+        }
+        if self.goals is not None:
+            arrays["goals"] = pad_maps([torch.from_numpy(g) for g in self.goals]).numpy()
+        if self.true_reward is not None:
+            arrays["true_reward"] = pad_maps(
+                [torch.from_numpy(r.astype(np.float32)) for r in self.true_reward], 0.0
+            ).numpy()
+        if self.feature_units is not None:
+            arrays["feature_units"] = np.array(self.feature_units, dtype=str)
+        if self.actions is not None:
+            arrays["action_offsets"] = np.cumsum([0] + [len(a) for a in self.actions]).astype(np.int64)
+            arrays["actions"] = np.concatenate([np.asarray(a, dtype=np.int64) for a in self.actions])
+        assert arrays["features"].shape[0] == n
+        atomic_savez(path, arrays)
+
+    @classmethod
+    def load(cls, path: str | os.PathLike) -> GridDataset:
+        """Read and validate a dataset written by :meth:`save`."""
+        z = _open(path)
+        name = str(path)
+        _check_header(z, name, "grid")
+        need = [
+            "feature_names",
+            "map_shape",
+            "features",
+            "passable",
+            "traj_map",
+            "traj_offsets",
+            "traj_cells",
+        ]
+        _require(z, name, need)
+        shapes = z["map_shape"]
+        n = len(shapes)
+        crop = lambda a, i: a[..., : shapes[i][0], : shapes[i][1]]  # noqa: E731
+        feats, pas = z["features"], z["passable"]
+        if feats.ndim != 4 or pas.ndim != 3 or len(feats) != n or len(pas) != n:
+            raise DatasetError(
+                f"{name}: features {feats.shape} / passable {pas.shape} do not hold {n} maps. "
+                "Re-create the file with GridDataset.save."
+            )
+        if pas.dtype != bool:
+            raise DatasetError(f"{name}: passable has dtype {pas.dtype}, expected bool. Re-create the file.")
+        offsets = z["traj_offsets"]
+        cells = z["traj_cells"]
+        trajs = [cells[offsets[j] : offsets[j + 1]] for j in range(len(offsets) - 1)]
+        actions = None
+        if "actions" in z:
+            ao = z["action_offsets"]
+            actions = [z["actions"][ao[j] : ao[j + 1]] for j in range(len(ao) - 1)]
+        return cls(
+            features=[crop(feats[i], i) for i in range(n)],
+            passable=[crop(pas[i], i) for i in range(n)],
+            feature_names=[str(s) for s in z["feature_names"]],
+            trajectories=trajs,
+            traj_map=z["traj_map"],
+            actions=actions,
+            goals=[crop(z["goals"][i], i) for i in range(n)] if "goals" in z else None,
+            true_reward=[crop(z["true_reward"][i], i) for i in range(n)] if "true_reward" in z else None,
+            cell_size=z["cell_size"] if "cell_size" in z else None,
+            origin=z["origin"] if "origin" in z else None,
+            connectivity=int(z["connectivity"]) if "connectivity" in z else 8,
+            invalid=str(z["invalid"]) if "invalid" in z else "mask",
+            slip=float(z["slip"]) if "slip" in z else 0.0,
+            feature_units=[str(s) for s in z["feature_units"]] if "feature_units" in z else None,
+            meta=_json_loads(str(z["meta_json"])) if "meta_json" in z else {},
+            source=name,
+        )
+
+
+@dataclass
+class LatticeDataset:
+    """Lattices (finite MDPs) with decisions, e.g. highway-env's time-to-collision lattice.
+
+    Attributes:
+        node_features: float32 (N, S, F).
+        next_state: int (N, S, A) deterministic successor table.
+        available: bool (N, S, A); terminal: bool (N, S).
+        feature_names: F names.
+        trajectories: list of int arrays (L,) of node indices (a decision from the root is L = 1
+            or 2: the root, then the node the action led to).
+        traj_map: (n_traj,) lattice index of each trajectory.
+        actions: list of int arrays (L or L - 1,) of actions (-1: not recorded).
+        true_reward: optional float (N, S) (e.g. the environment's reward on each node).
+        action_names: A names.
+        extras: named per-lattice arrays (N, ...) (e.g. outcome, speed, crashed).
+        meta: provenance.
+    """
+
+    node_features: np.ndarray
+    next_state: np.ndarray
+    available: np.ndarray
+    terminal: np.ndarray
+    feature_names: list[str]
+    trajectories: list[np.ndarray]
+    traj_map: np.ndarray
+    actions: list[np.ndarray] | None = None
+    true_reward: np.ndarray | None = None
+    action_names: list[str] | None = None
+    extras: dict = field(default_factory=dict)
+    meta: dict = field(default_factory=dict)
+    source: str = "<memory>"
+
+    def __post_init__(self) -> None:
+        self.traj_map = np.asarray(self.traj_map, dtype=np.int64).reshape(-1)
+        self.validate()
+
+    @property
+    def n_maps(self) -> int:
+        return self.node_features.shape[0]
+
+    def __len__(self) -> int:
+        return len(self.trajectories)
+
+    def __repr__(self) -> str:
+        N, S, F = self.node_features.shape
+        return (
+            f"LatticeDataset({self.source!r}: {N} lattices of {S} nodes, {F} features, {len(self)} decisions)"
+        )
+
+    def _fail(self, what: str, fix: str) -> None:
+        raise DatasetError(f"{self.source}: {what}. {fix}")
+
+    def validate(self) -> None:
+        nf, ns, av, te = self.node_features, self.next_state, self.available, self.terminal
+        if nf.ndim != 3 or nf.shape[0] == 0:
+            self._fail(f"node_features have shape {nf.shape}, expected (N, S, F) with N > 0", "Fix them.")
+        N, S, F = nf.shape
+        if len(self.feature_names) != F:
+            self._fail(f"{len(self.feature_names)} feature names for {F} features", "Name each feature.")
+        if not np.issubdtype(nf.dtype, np.floating) or not np.all(np.isfinite(nf)):
+            self._fail("node_features must be finite floats", "Replace NaN/inf before saving.")
+        if ns.ndim != 3 or ns.shape[:2] != (N, S) or not np.issubdtype(ns.dtype, np.integer):
+            self._fail(
+                f"next_state has shape {ns.shape} / dtype {ns.dtype}, expected int (N, S, A)", "Fix it."
+            )
+        A = ns.shape[2]
+        if av.shape != (N, S, A) or av.dtype != bool:
+            self._fail(f"available must be bool (N, S, A) = {(N, S, A)}", "Fix it.")
+        if te.shape != (N, S) or te.dtype != bool:
+            self._fail(f"terminal must be bool (N, S) = {(N, S)}", "Fix it.")
+        live = av & ~te[..., None]
+        if np.any(live & ((ns < 0) | (ns >= S))):
+            i, s, a = np.argwhere(live & ((ns < 0) | (ns >= S)))[0]
+            self._fail(f"lattice {i}: next_state[{s}, {a}] = {ns[i, s, a]} is outside 0..{S - 1}", "Fix it.")
+        if np.any(~te & ~av.any(-1)):
+            i, s = np.argwhere(~te & ~av.any(-1))[0]
+            self._fail(f"lattice {i}: node {s} is not terminal but has no available action", "Fix it.")
+        if self.true_reward is not None and (self.true_reward.shape != (N, S)):
+            self._fail(f"true_reward must be (N, S) = {(N, S)}", "Fix it.")
+        if self.action_names is not None and len(self.action_names) != A:
+            self._fail(f"{len(self.action_names)} action names for {A} actions", "Fix it.")
+        if len(self.trajectories) == 0:
+            self._fail("the dataset holds no decisions", "Add at least one.")
+        if self.traj_map.shape != (len(self.trajectories),):
+            self._fail("one lattice index per trajectory is needed", "Fix traj_map.")
+        if self.actions is not None and len(self.actions) != len(self.trajectories):
+            self._fail("one action array per trajectory is needed", "Fix actions.")
+        for key, arr in self.extras.items():
+            if np.asarray(arr).shape[:1] != (N,):
+                self._fail(f"extra {key!r} has shape {np.asarray(arr).shape}, expected (N, ...)", "Fix it.")
+        for j, nodes in enumerate(self.trajectories):
+            m = int(self.traj_map[j])
+            where = f"decision {j}"
+            if not 0 <= m < N:
+                self._fail(f"{where} names lattice {m}, outside 0..{N - 1}", "Fix its lattice index.")
+            nodes = np.asarray(nodes)
+            if nodes.ndim != 1 or len(nodes) == 0 or np.any((nodes < 0) | (nodes >= S)):
+                self._fail(f"{where}: nodes must be a non-empty sequence in 0..{S - 1}", "Fix them.")
+            acts = None if self.actions is None else np.asarray(self.actions[j])
+            if acts is not None and len(acts) not in (len(nodes), len(nodes) - 1):
+                self._fail(f"{where}: {len(acts)} actions for {len(nodes)} nodes", "Fix them.")
+            for k in range(len(nodes)):
+                s = int(nodes[k])
+                a = None if acts is None or k >= len(acts) else int(acts[k])
+                if a is not None and a != -1:
+                    if not 0 <= a < A or not av[m, s, a]:
+                        self._fail(f"{where} step {k}: action {a} is not available at node {s}", "Fix it.")
+                if k + 1 < len(nodes):
+                    if te[m, s]:
+                        self._fail(
+                            f"{where} step {k}: the decision continues after terminal node {s}", "Fix it."
+                        )
+                    reachable = set(ns[m, s][av[m, s]].tolist())
+                    if int(nodes[k + 1]) not in reachable:
+                        self._fail(
+                            f"{where} step {k}: node {int(nodes[k + 1])} is not reachable from node {s}",
+                            "Fix the node sequence.",
+                        )
+                    if a is not None and a != -1 and int(ns[m, s, a]) != int(nodes[k + 1]):
+                        self._fail(
+                            f"{where} step {k}: action {a} does not lead to node {int(nodes[k + 1])}",
+                            "Fix it.",
+                        )
+
+    def subset(self, indices: Sequence[int]) -> LatticeDataset:
+        idx = np.asarray([int(i) for i in indices], dtype=np.int64)
+        new_index = {int(m): k for k, m in enumerate(idx)}
+        keep = [j for j in range(len(self)) if int(self.traj_map[j]) in new_index]
+        return LatticeDataset(
+            node_features=self.node_features[idx],
+            next_state=self.next_state[idx],
+            available=self.available[idx],
+            terminal=self.terminal[idx],
+            feature_names=list(self.feature_names),
+            trajectories=[self.trajectories[j] for j in keep],
+            traj_map=np.array([new_index[int(self.traj_map[j])] for j in keep], dtype=np.int64),
+            actions=None if self.actions is None else [self.actions[j] for j in keep],
+            true_reward=None if self.true_reward is None else self.true_reward[idx],
+            action_names=self.action_names,
+            extras={k: np.asarray(v)[idx] for k, v in self.extras.items()},
+            meta=dict(self.meta),
+            source=self.source,
+        )
+
+    def split(
+        self, fractions: Sequence[float] = (0.7, 0.15, 0.15), seed: int = 0
+    ) -> tuple[LatticeDataset, ...]:
+        """Split by lattice, shuffled with ``seed``."""
+        return tuple(self.subset(ix) for ix in split_indices(self.n_maps, fractions, seed))
+
+    def mdp(self, indices: Sequence[int] | None = None, device: str | torch.device = "cpu") -> TabularMDP:
+        idx = slice(None) if indices is None else np.asarray(indices, dtype=np.int64)
+        return TabularMDP(
+            torch.from_numpy(self.next_state[idx].astype(np.int64)).to(device),
+            available=torch.from_numpy(self.available[idx]).to(device),
+            terminal=torch.from_numpy(self.terminal[idx]).to(device),
+        )
+
+    def feature_tensor(
+        self, indices: Sequence[int] | None = None, device: str | torch.device = "cpu"
+    ) -> torch.Tensor:
+        """Node features (B, F, S): channel-first like grid features, so reward nets share code."""
+        idx = slice(None) if indices is None else np.asarray(indices, dtype=np.int64)
+        return (
+            torch.from_numpy(self.node_features[idx].astype(np.float32))
+            .transpose(1, 2)
+            .contiguous()
+            .to(device)
+        )
+
+    def trajectory_tensor(self, indices: Sequence[int] | None = None, device: str | torch.device = "cpu"):
+        idx = list(range(self.n_maps)) if indices is None else [int(i) for i in indices]
+        pos = {m: k for k, m in enumerate(idx)}
+        states, batch, actions = [], [], []
+        for j in range(len(self)):
+            m = int(self.traj_map[j])
+            if m in pos:
+                states.append(np.asarray(self.trajectories[j]).tolist())
+                batch.append(pos[m])
+                if self.actions is not None:
+                    actions.append(np.asarray(self.actions[j]).tolist())
+        return Trajectories.from_lists(states, batch, actions if self.actions is not None else None, device)
+
+    def save(self, path: str | os.PathLike) -> None:
+        arrays = {
+            "format_version": np.array(FORMAT_VERSION),
+            "kind": np.array("lattice"),
+            "node_features": self.node_features.astype(np.float32),
+            "next_state": self.next_state.astype(np.int64),
+            "available": self.available,
+            "terminal": self.terminal,
+            "feature_names": np.array(self.feature_names, dtype=str),
+            "traj_map": self.traj_map,
+            "traj_offsets": np.cumsum([0] + [len(t) for t in self.trajectories]).astype(np.int64),
+            "traj_nodes": np.concatenate([np.asarray(t, dtype=np.int64) for t in self.trajectories]),
+            "meta_json": np.array(_json_dumps(self.meta)),
+        }
+        if self.actions is not None:
+            arrays["action_offsets"] = np.cumsum([0] + [len(a) for a in self.actions]).astype(np.int64)
+            arrays["actions"] = np.concatenate([np.asarray(a, dtype=np.int64) for a in self.actions])
+        if self.true_reward is not None:
+            arrays["true_reward"] = self.true_reward.astype(np.float32)
+        if self.action_names is not None:
+            arrays["action_names"] = np.array(self.action_names, dtype=str)
+        for k, v in self.extras.items():
+            arrays[f"extra_{k}"] = np.asarray(v)
+        atomic_savez(path, arrays)
+
+    @classmethod
+    def load(cls, path: str | os.PathLike) -> LatticeDataset:
+        z = _open(path)
+        name = str(path)
+        _check_header(z, name, "lattice")
+        _require(
+            z,
+            name,
+            [
+                "node_features",
+                "next_state",
+                "available",
+                "terminal",
+                "feature_names",
+                "traj_map",
+                "traj_offsets",
+                "traj_nodes",
+            ],
+        )
+        off = z["traj_offsets"]
+        trajs = [z["traj_nodes"][off[j] : off[j + 1]] for j in range(len(off) - 1)]
+        actions = None
+        if "actions" in z:
+            ao = z["action_offsets"]
+            actions = [z["actions"][ao[j] : ao[j + 1]] for j in range(len(ao) - 1)]
+        return cls(
+            node_features=z["node_features"],
+            next_state=z["next_state"],
+            available=z["available"],
+            terminal=z["terminal"],
+            feature_names=[str(s) for s in z["feature_names"]],
+            trajectories=trajs,
+            traj_map=z["traj_map"],
+            actions=actions,
+            true_reward=z["true_reward"] if "true_reward" in z else None,
+            action_names=[str(s) for s in z["action_names"]] if "action_names" in z else None,
+            extras={k[len("extra_") :]: z[k] for k in z.files if k.startswith("extra_")},
+            meta=_json_loads(str(z["meta_json"])) if "meta_json" in z else {},
+            source=name,
+        )
+
+
+def load_dataset(path: str | os.PathLike) -> GridDataset | LatticeDataset:
+    """Load either kind of dataset, by the file's ``kind``."""
+    z = _open(path)
+    kind = str(z["kind"]) if "kind" in z else "?"
+    if kind == "grid":
+        return GridDataset.load(path)
+    if kind == "lattice":
+        return LatticeDataset.load(path)
+    raise DatasetError(f"{path}: unknown dataset kind {kind!r}. Expected 'grid' or 'lattice'.")
+
+
+def split_indices(n: int, fractions: Sequence[float], seed: int) -> list[list[int]]:
+    """Shuffle 0..n-1 with ``seed`` and cut it into parts of the given fractions (each non-empty
+    when n allows)."""
+    fr = np.asarray(fractions, dtype=np.float64)
+    if np.any(fr < 0) or fr.sum() <= 0:
+        raise ValueError(f"split fractions must be non-negative and not all zero, got {fractions}")
+    perm = np.random.default_rng(seed).permutation(n)
+    cuts = np.floor(np.cumsum(fr / fr.sum()) * n + 1e-9).astype(int)
+    cuts[-1] = n
+    parts, start = [], 0
+    for c in cuts:
+        parts.append(perm[start:c].tolist())
+        start = c
+    return parts
+
+
+# ---------------------------------------------------------------------- helpers
+def atomic_savez(path: str | os.PathLike, arrays: dict) -> None:
+    """np.savez_compressed to a temporary file in the same folder, then an atomic rename."""
+    path = os.fspath(path)
+    folder = os.path.dirname(os.path.abspath(path))
+    os.makedirs(folder, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=folder, suffix=".npz.tmp")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            np.savez_compressed(f, **arrays)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def _open(path) -> np.lib.npyio.NpzFile:
+    if not os.path.exists(path):
+        raise DatasetError(
+            f"{path}: no such file. Create it with a scripts/make_*.py script or check the path."
+        )
+    try:
+        return np.load(path, allow_pickle=False)
+    except Exception as e:  # zipfile / format errors
+        raise DatasetError(f"{path}: not a readable .npz dataset ({e}). Re-create the file.") from e
+
+
+def _check_header(z, name: str, kind: str) -> None:
+    if "format_version" not in z:
+        raise DatasetError(f"{name}: no format_version key; this is not a deep-irl dataset.")
+    version = int(z["format_version"])
+    if version != FORMAT_VERSION:
+        raise DatasetError(
+            f"{name}: unknown format version {version}; this deep-irl reads version {FORMAT_VERSION}. "
+            "Upgrade deep-irl or re-create the file."
+        )
+    got = str(z["kind"]) if "kind" in z else "?"
+    if got != kind:
+        raise DatasetError(f"{name}: this is a {got!r} dataset, not {kind!r}. Use load_dataset().")
+
+
+def _require(z, name: str, keys: list[str]) -> None:
+    missing = [k for k in keys if k not in z]
+    if missing:
+        raise DatasetError(f"{name}: missing keys {missing}. Re-create the file with deep-irl.")
+
+
+def _json_dumps(obj) -> str:
+    import json
+
+    return json.dumps(obj, sort_keys=True, default=str)
+
+
+def _json_loads(s: str):
+    import json
+
+    return json.loads(s) if s else {}
