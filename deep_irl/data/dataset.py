@@ -201,7 +201,7 @@ class GridDataset:
         H, W = p.shape
         goals = self.goals[m] if self.goals is not None else None
         valid_steps = {mv for mv in self.moves}
-        for k, (r, c) in enumerate(cells):
+        for k, (r, c) in enumerate(cells.tolist()):
             if not (0 <= r < H and 0 <= c < W):
                 self._fail(
                     f"{where} step {k}: cell ({r}, {c}) is off map {m} of size {H} x {W}",
@@ -216,8 +216,8 @@ class GridDataset:
                 )
             if k == 0:
                 continue
-            pr, pc = cells[k - 1]
-            dr, dc = int(r - pr), int(c - pc)
+            pr, pc = (int(x) for x in cells[k - 1])
+            dr, dc = r - pr, c - pc
             ok = (dr, dc) in valid_steps
             if ok and dr != 0 and dc != 0:
                 ok = bool(p[pr + dr, pc] and p[pr, pc + dc])
@@ -246,7 +246,7 @@ class GridDataset:
                     if moved != (dr, dc) and not (self.invalid == "stay" and moved == (0, 0)):
                         self._fail(
                             f"{where} step {k}: action {a} {self.moves[a]} does not lead from "
-                            f"{tuple(cells[k])} to {tuple(cells[k + 1])}",
+                            f"{tuple(int(x) for x in cells[k])} to {tuple(int(x) for x in cells[k + 1])}",
                             "Fix the action or the cells.",
                         )
 

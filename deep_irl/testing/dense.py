@@ -193,3 +193,28 @@ def dense_visitation(
         if horizon is None and d.sum() < tol:
             break
     return D, Dsa.T
+
+
+def mce_dense_baseline(
+    P: np.ndarray, reward: np.ndarray, horizon: int, start: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Finite-horizon MCE planning + occupancy in the style of existing tabular MaxEnt code
+    (imitation's ``mce_partition_fh`` / ``mce_occupancy_measures``): dense P (S, A, S), V, Q and
+    pi stored for every step, float64 numpy. The benchmark's baseline; returns (V, D)."""
+    from scipy.special import logsumexp
+
+    S, A, _ = P.shape
+    V = np.full((horizon, S), -np.inf)
+    Q = np.zeros((horizon, S, A))
+    Q[horizon - 1] = reward[:, None]
+    V[horizon - 1] = logsumexp(Q[horizon - 1], axis=1)
+    for t in reversed(range(horizon - 1)):
+        Q[t] = reward[:, None] + P @ V[t + 1]
+        V[t] = logsumexp(Q[t], axis=1)
+    pi = np.exp(Q - V[:, :, None])
+    D = np.zeros((horizon, S))
+    D[0] = start
+    for t in range(horizon - 1):
+        for a in range(A):
+            D[t + 1] += (D[t] * pi[t, :, a]) @ P[:, a, :]
+    return V, D.sum(0)

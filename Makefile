@@ -1,0 +1,25 @@
+# The newcomer's two commands (see README.md). Both create .venv and install deep-irl into it.
+PY ?= python3
+VENV := .venv
+BIN := $(VENV)/bin
+
+.PHONY: demo test install bench
+
+$(BIN)/python:
+	$(PY) -m venv $(VENV)
+	$(BIN)/pip install -q --upgrade pip
+
+install: $(BIN)/python
+	$(BIN)/pip install -q -e ".[dev]"
+
+# The default experiment, end to end.
+demo: install
+	$(BIN)/python scripts/bench_planner.py --quick
+
+# The test suite (what CI runs).
+test: install
+	$(BIN)/python -m pytest
+
+# The planner benchmark (minutes; see docs/planner.md).
+bench: install
+	$(BIN)/python scripts/bench_planner.py --json docs/bench_planner.json

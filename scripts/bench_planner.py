@@ -1,0 +1,320 @@
+"""Benchmark the planner: deep-irl's batched soft value iteration + visitations against a dense
+baseline in the style of existing tabular MaxEnt code, on N x N 8-connected maps.
+
+For every case (N, batch B, horizon T = 2N, variant) it reports the median time of the forward
+pass (values + expected visitations) and of forward + MaxEnt gradient, the peak memory (each
+case runs in a fresh subprocess; peak RSS above the process's baseline), the planner's
+iterations and the method it used, the speed-up over the dense baseline (measured in the same
+run where it fits), the growth exponent in N, and the distance to this machine's limit: exp
+throughput and memory bandwidth are measured in the same run, a lower bound on the time of each
+case is computed from them (see ``bound_seconds``) and the ratio measured / bound is printed.
+
+    python scripts/bench_planner.py                 # the full table (several minutes on 2 cores)
+    python scripts/bench_planner.py --quick         # N = 16, 32 only
+    python scripts/bench_planner.py --json out.json
+
+Maps: reward -(0.1 + U[0, 1)) per cell, 8% of the cells covered by random rectangular
+obstacles; invalid moves keep the agent in place (``invalid="stay"``), which is what the dense
+baseline's (S, A, S) table encodes, so both compute the same plan (checked for each case).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import resource
+import subprocess
+import sys
+import time
+
+import numpy as np
+import torch
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+
+
+def make_maps(n: int, batch: int, seed: int = 0) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """passable (B, N, N), reward (B, N, N) float32 and a start distribution (B, N, N)."""
+    rng = np.random.default_rng(seed)
+    passable = np.ones((batch, n, n), dtype=bool)
+    for b in range(batch):
+        covered = 0
+        while covered < 0.08 * n * n:
+            h, w = rng.integers(1, max(2, n // 8) + 1, size=2)
+            r, c = rng.integers(0, n - h + 1), rng.integers(0, n - w + 1)
+            passable[b, r : r + h, c : c + w] = False
+            covered = (~passable[b]).sum()
+        passable[b, n // 2, n // 2] = True
+    reward = -(0.1 + rng.random((batch, n, n))).astype(np.float32)
+    start = np.zeros((batch, n, n), dtype=np.float32)
+    start[:, n // 2, n // 2] = 1.0
+    return torch.from_numpy(passable), torch.from_numpy(reward), torch.from_numpy(start)
+
+
+def _reset_peak() -> None:
+    """Reset this process's peak RSS (VmHWM) so that the next reading covers only what follows."""
+    with open("/proc/self/clear_refs", "w") as f:
+        f.write("5")
+
+
+def _peak_mb() -> float:
+    with open("/proc/self/status") as f:
+        for line in f:
+            if line.startswith("VmHWM:"):
+                return int(line.split()[1]) / 1024.0
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
+def _rss_mb() -> float:
+    with open("/proc/self/statm") as f:
+        return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 2**20
+
+
+def run_case(case: dict) -> dict:
+    """Time one case in this process (called in a fresh subprocess)."""
+    from deep_irl.mdp import GridMDP
+    from deep_irl.planning import expected_visitation, maxent_loss, soft_value_iteration
+
+    n, batch, reps = case["n"], case["batch"], case["reps"]
+    horizon = 2 * n
+    passable, reward, start = make_maps(n, batch)
+    out = {**case, "horizon": horizon}
+    if case["variant"] == "dense":
+        from deep_irl.testing.dense import dense_grid, mce_dense_baseline
+
+        P = dense_grid(passable[0].numpy(), 8, "stay").P
+        r = reward[0].double().numpy().reshape(-1)
+        s0 = start[0].double().numpy().reshape(-1)
+        base = _rss_mb()
+        _reset_peak()
+        times = []
+        for _ in range(reps):
+            t0 = time.perf_counter()
+            for _b in range(batch):  # the dense code plans one map at a time
+                V, D = mce_dense_baseline(P, r, horizon, s0)
+            times.append(time.perf_counter() - t0)
+        # The dense code's gradient is D - D_E from the same occupancy pass: same time as forward.
+        out.update(
+            forward_s=float(np.median(times)),
+            grad_s=float(np.median(times)),
+            iterations=horizon,
+            method="dense",
+            peak_mb=_peak_mb() - base,
+        )
+        if case.get("dense_out"):
+            np.save(case["dense_out"], D)
+        return out
+
+    torch.set_num_threads(case.get("threads", torch.get_num_threads()))
+    mdp = GridMDP(passable, 8, invalid="stay")
+    method = "log" if case["variant"].startswith("log") else "auto"
+    compile_ = case["variant"].endswith("compile")
+    kw = {"horizon": horizon, "method": method, "compile": compile_}
+    expert = torch.zeros_like(reward)
+    expert[:, n // 2, n // 2] = float(horizon)
+
+    def forward():
+        with torch.no_grad():
+            plan = soft_value_iteration(mdp, reward, **kw)
+            return plan, expected_visitation(mdp, plan, start)
+
+    def forward_grad():
+        r = reward.clone().requires_grad_(True)
+        loss, details = maxent_loss(mdp, r, expert, start, return_details=True, **kw)
+        loss.backward()
+        return details["plan"], r.grad
+
+    if compile_:  # warm-up (compilation) measured separately
+        t0 = time.perf_counter()
+        forward()
+        forward_grad()
+        out["compile_warmup_s"] = time.perf_counter() - t0
+    else:
+        forward()
+    base = _rss_mb()
+    _reset_peak()
+    ft, gt = [], []
+    for _ in range(reps):
+        t0 = time.perf_counter()
+        plan, D = forward()
+        ft.append(time.perf_counter() - t0)
+    for _ in range(reps):
+        t0 = time.perf_counter()
+        _, grad = forward_grad()
+        gt.append(time.perf_counter() - t0)
+    out.update(
+        forward_s=float(np.median(ft)),
+        grad_s=float(np.median(gt)),
+        iterations=plan.iterations,
+        method=plan.method,
+        peak_mb=_peak_mb() - base,
+        mass=float(D[0].sum()),
+    )
+    if case.get("dense_out") and os.path.exists(case["dense_out"]):
+        ref = np.load(case["dense_out"])
+        got = D[0].double().numpy().reshape(-1)
+        out["max_abs_diff_vs_dense"] = float(np.abs(got - ref)[passable[0].numpy().reshape(-1)].max())
+    return out
+
+
+def machine_limits() -> dict:
+    """exp throughput (float32, all threads, on a cache-resident array) and copy bandwidth
+    (read + write bytes per second on 512 MB arrays)."""
+    x = torch.randn(2**18)
+    y = torch.empty_like(x)
+    torch.exp(x, out=y)
+    reps = 400
+    t0 = time.perf_counter()
+    for _ in range(reps):
+        torch.exp(x, out=y)
+    exp_rate = reps * x.numel() / (time.perf_counter() - t0)
+    a = torch.empty(2**27)
+    b = torch.ones(2**27)
+    a.copy_(b)
+    t0 = time.perf_counter()
+    for _ in range(5):
+        a.copy_(b)
+    bw = 5 * 2 * a.numel() * 4 / (time.perf_counter() - t0)
+    return {"exp_per_s": exp_rate, "bandwidth_Bps": bw}
+
+
+def bound_seconds(n: int, batch: int, method: str, limits: dict) -> tuple[float, str]:
+    """A lower bound on the forward time of one case from the measured machine limits.
+
+    Traffic: the forward pass must write the T stored value maps and read them back once
+    (2 * T * B * S * 4 bytes; they do not fit in cache at these sizes), plus reading and writing
+    the visitation map each step (another 2 * T * B * S * 4). Exp: log space evaluates one exp
+    per (cell, action) in the backward recursion and again in the forward pass
+    (2 * A * T * B * S); the partition form needs none per step. Bound = max(traffic, exp).
+    """
+    T, S, A = 2 * n, n * n, 9
+    traffic = 4 * T * batch * S * 4 / limits["bandwidth_Bps"]
+    exps = (2 * A * T * batch * S / limits["exp_per_s"]) if method == "log" else 0.0
+    return max(traffic, exps), ("exp" if exps > traffic else "traffic")
+
+
+def growth_exponent(rows: list[dict], variant: str, batch: int) -> float | None:
+    pts = [(r["n"], r["forward_s"]) for r in rows if r["variant"] == variant and r["batch"] == batch]
+    pts = [p for p in pts if p[0] >= 32]
+    if len(pts) < 2:
+        return None
+    x = np.log([p[0] for p in pts])
+    y = np.log([p[1] for p in pts])
+    return float(np.polyfit(x, y, 1)[0])
+
+
+def main(argv: list[str] | None = None) -> dict:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="N = 16, 32 only")
+    ap.add_argument("--sizes", type=int, nargs="*", default=None)
+    ap.add_argument("--batches", type=int, nargs="*", default=[1, 16])
+    ap.add_argument("--variants", nargs="*", default=["auto", "log", "auto-compile"])
+    ap.add_argument("--dense-max-n", type=int, default=64, help="largest N for the dense baseline")
+    ap.add_argument("--reps", type=int, default=3)
+    ap.add_argument("--json", default=None, help="write the results here")
+    ap.add_argument("--worker", default=None, help=argparse.SUPPRESS)
+    args = ap.parse_args(argv)
+    if args.worker:
+        print(json.dumps(run_case(json.loads(args.worker))))
+        return {}
+
+    sizes = args.sizes or ([16, 32] if args.quick else [16, 32, 64, 128, 256])
+    limits = machine_limits()
+    print(
+        f"machine: {os.cpu_count()} cores, torch {torch.__version__}, {torch.get_num_threads()} threads; "
+        f"exp {limits['exp_per_s'] / 1e9:.2f} G/s (float32), copy bandwidth {limits['bandwidth_Bps'] / 1e9:.1f} GB/s"
+    )
+    rows = []
+    tmp = os.path.join("/tmp", f"bench_dense_{os.getpid()}")
+    for n in sizes:
+        for batch in args.batches:
+            variants = list(args.variants)
+            dense_out = f"{tmp}_{n}.npy"
+            if n <= args.dense_max_n and batch == 1:
+                variants = ["dense"] + variants
+            for variant in variants:
+                if variant.endswith("compile") and n < 64:
+                    continue  # compile pays off only on large maps
+                reps = 1 if (variant == "dense" and n >= 64) or n >= 256 else args.reps
+                case = {
+                    "n": n,
+                    "batch": batch,
+                    "variant": variant,
+                    "reps": reps,
+                    "dense_out": dense_out if batch == 1 else None,
+                }
+                res = subprocess.run(
+                    [sys.executable, os.path.abspath(__file__), "--worker", json.dumps(case)],
+                    capture_output=True,
+                    text=True,
+                    cwd=os.path.dirname(HERE),
+                )
+                if res.returncode != 0:
+                    print(f"case {case} failed:\n{res.stderr[-2000:]}")
+                    continue
+                row = json.loads(res.stdout.strip().splitlines()[-1])
+                if variant != "dense":
+                    b, kind = bound_seconds(
+                        n, batch, "log" if row["method"] == "log" else "partition", limits
+                    )
+                    row["bound_s"], row["bound_kind"] = b, kind
+                    row["ratio_to_bound"] = row["forward_s"] / b
+                rows.append(row)
+                _print_row(row)
+    # speed-ups against the dense baseline of the same N (B = 1; dense time scales with B)
+    dense = {r["n"]: r["forward_s"] for r in rows if r["variant"] == "dense"}
+    for r in rows:
+        if r["variant"] != "dense" and r["n"] in dense:
+            r["speedup_vs_dense"] = dense[r["n"]] * r["batch"] / r["forward_s"]
+    exps = {
+        f"{v}/B={b}": growth_exponent(rows, v, b) for v in args.variants + ["dense"] for b in args.batches
+    }
+    exps = {k: v for k, v in exps.items() if v is not None}
+    _print_table(rows, exps)
+    out = {
+        "machine": {"cores": os.cpu_count(), "torch": torch.__version__, **limits},
+        "rows": rows,
+        "growth_exponent": exps,
+    }
+    if args.json:
+        with open(args.json, "w") as f:
+            json.dump(out, f, indent=2)
+    return out
+
+
+def _print_row(r: dict) -> None:
+    extra = f" vs dense {r['max_abs_diff_vs_dense']:.1e}" if "max_abs_diff_vs_dense" in r else ""
+    print(
+        f"  N={r['n']:4d} B={r['batch']:2d} {r['variant']:13s} fwd {r['forward_s']:8.3f}s "
+        f"fwd+grad {r['grad_s']:8.3f}s peak {r['peak_mb']:8.1f} MB method {r['method']}{extra}",
+        flush=True,
+    )
+
+
+def _print_table(rows: list[dict], exps: dict) -> None:
+    head = (
+        "| N | B | T | variant | method | forward s | fwd+grad s | grad/fwd | peak MiB | iters "
+        "| speed-up vs dense | bound s (kind) | measured/bound |"
+    )
+    print()
+    print(head)
+    print("|---" * (head.count("|") - 1) + "|")
+    for r in rows:
+        sp = f"{r['speedup_vs_dense']:.0f}x" if "speedup_vs_dense" in r else ""
+        bd = f"{r['bound_s']:.3f} ({r['bound_kind']})" if "bound_s" in r else ""
+        ratio = f"{r['ratio_to_bound']:.1f}" if "ratio_to_bound" in r else ""
+        print(
+            f"| {r['n']} | {r['batch']} | {r['horizon']} | {r['variant']} | {r['method']} | {r['forward_s']:.3f} | "
+            f"{r['grad_s']:.3f} | {r['grad_s'] / r['forward_s']:.2f} | {r['peak_mb']:.0f} | {r['iterations']} | "
+            f"{sp} | {bd} | {ratio} |"
+        )
+    print()
+    print(
+        "growth exponent of forward time in N (N >= 32; T = 2N, so the work grows like N^3): "
+        + ", ".join(f"{k}: {v:.2f}" for k, v in exps.items())
+    )
+
+
+if __name__ == "__main__":
+    main()
