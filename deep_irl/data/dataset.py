@@ -50,6 +50,8 @@ class GridDataset:
             convention: row H - 1, column 0).
         connectivity, invalid, slip: the MDP the demonstrations move in.
         feature_units: optional C unit strings ("m", "1", ...).
+        map_group: optional (N,) int group of each map (e.g. maps sharing a terrain that differ
+            only in their goal): :meth:`split` keeps a group on one side.
         meta: free-form provenance (generator, seed, ...); JSON-serialisable values.
     """
 
@@ -67,11 +69,14 @@ class GridDataset:
     invalid: str = "mask"
     slip: float = 0.0
     feature_units: list[str] | None = None
+    map_group: np.ndarray | None = None
     meta: dict = field(default_factory=dict)
     source: str = "<memory>"
 
     def __post_init__(self) -> None:
         n = len(self.features)
+        if self.map_group is not None:
+            self.map_group = np.asarray(self.map_group, dtype=np.int64).reshape(-1)
         self.traj_map = np.asarray(self.traj_map, dtype=np.int64).reshape(-1)
         if self.cell_size is None:
             self.cell_size = np.ones(n)
@@ -175,6 +180,8 @@ class GridDataset:
                 tr = self.true_reward[i]
                 if tr.shape != p.shape or not np.all(np.isfinite(tr)):
                     self._fail(f"map {i}: true_reward must be finite with shape {p.shape}", "Fix it.")
+        if self.map_group is not None and self.map_group.shape != (n,):
+            self._fail(f"map_group has {self.map_group.shape[0]} entries for {n} maps", "Give one group per map.")
         if self.traj_map.shape != (len(self.trajectories),):
             self._fail(
                 f"{self.traj_map.shape[0]} map indices for {len(self.trajectories)} trajectories",
@@ -272,13 +279,22 @@ class GridDataset:
             invalid=self.invalid,
             slip=self.slip,
             feature_units=self.feature_units,
+            map_group=None if self.map_group is None else self.map_group[idx],
             meta=dict(self.meta),
             source=self.source,
         )
 
     def split(self, fractions: Sequence[float] = (0.7, 0.15, 0.15), seed: int = 0) -> tuple[GridDataset, ...]:
-        """Split *by map* (no map is shared between parts), shuffled with ``seed``."""
-        return tuple(self.subset(ix) for ix in split_indices(self.n_maps, fractions, seed))
+        """Split *by map* (no map is shared between parts), shuffled with ``seed``; with
+        ``map_group``, by group (maps of one group stay on one side)."""
+        if self.map_group is None:
+            return tuple(self.subset(ix) for ix in split_indices(self.n_maps, fractions, seed))
+        groups = np.unique(self.map_group)
+        parts = split_indices(len(groups), fractions, seed)
+        return tuple(
+            self.subset([i for i in range(self.n_maps) if self.map_group[i] in set(groups[p].tolist())])
+            for p in parts
+        )
 
     # ------------------------------------------------------------------ tensors for the planner
     def mdp(self, map_indices: Sequence[int] | None = None, device: str | torch.device = "cpu") -> GridMDP:
@@ -368,6 +384,8 @@ class GridDataset:
             ).numpy()
         if self.feature_units is not None:
             arrays["feature_units"] = np.array(self.feature_units, dtype=str)
+        if self.map_group is not None:
+            arrays["map_group"] = self.map_group
         if self.actions is not None:
             arrays["action_offsets"] = np.cumsum([0] + [len(a) for a in self.actions]).astype(np.int64)
             arrays["actions"] = np.concatenate([np.asarray(a, dtype=np.int64) for a in self.actions])
@@ -423,6 +441,7 @@ class GridDataset:
             invalid=str(z["invalid"]) if "invalid" in z else "mask",
             slip=float(z["slip"]) if "slip" in z else 0.0,
             feature_units=[str(s) for s in z["feature_units"]] if "feature_units" in z else None,
+            map_group=z["map_group"] if "map_group" in z else None,
             meta=_json_loads(str(z["meta_json"])) if "meta_json" in z else {},
             source=name,
         )
@@ -716,6 +735,7 @@ def atomic_savez(path: str | os.PathLike, arrays: dict) -> None:
     try:
         with os.fdopen(fd, "wb") as f:
             np.savez_compressed(f, **arrays)
+        os.chmod(tmp, 0o644)  # mkstemp makes it owner-only
         os.replace(tmp, path)
     except BaseException:
         if os.path.exists(tmp):
