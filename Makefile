@@ -14,7 +14,7 @@ install: $(BIN)/python
 
 # The default experiment, end to end.
 demo: install
-	$(BIN)/python scripts/bench_planner.py --quick
+	$(BIN)/deep-irl-train
 
 # The test suite (what CI runs).
 test: install

@@ -10,13 +10,14 @@ from deep_irl.planning.objectives import demo_log_likelihood, maxent_loss
 from deep_irl.planning.paths import least_cost_path, path_cost
 from deep_irl.planning.soft_vi import ConvergenceWarning, SoftPlan, soft_backup, soft_value_iteration
 from deep_irl.planning.trajectories import Trajectories
-from deep_irl.planning.visitation import Starts, expected_visitation, log_partition
+from deep_irl.planning.visitation import Starts, expected_visitation, log_partition, policy_visitation
 
 __all__ = [
     "ConvergenceWarning",
     "HardPlan",
     "least_cost_path",
     "path_cost",
+    "policy_visitation",
     "policy_evaluation",
     "value_iteration",
     "SoftPlan",

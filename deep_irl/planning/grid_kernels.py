@@ -132,8 +132,9 @@ def log_value_step(v_next, reward, terminal_shift, state_mask, terminal, moves, 
     inside the stencil makes inductor's loop several times slower); the planner zeroes them at
     the end.
     """
-    lse, _ = lse_stencil(v_next, moves, log_corner, log_stay, +1)
-    v = torch.where(terminal, reward - terminal_shift, reward + lse)
+    lse, empty = lse_stencil(v_next, moves, log_corner, log_stay, +1)
+    v = torch.where(empty, NEG, reward + lse)  # nothing reachable (reach_goal): stays "minus infinity"
+    v = torch.where(terminal, reward - terminal_shift, v)
     return torch.where(state_mask, v, NEG)
 
 

@@ -59,11 +59,18 @@ def value_iteration(
     gamma: float | None = None,
     tol: float = 1e-10,
     max_iter: int = 100_000,
+    reach_goal: bool = False,
 ) -> HardPlan:
-    """V(s) = max_a [r(s, a) + gamma E V(s')]: finite horizon (V_T = 0) or discounted fixed point."""
+    """V(s) = max_a [r(s, a) + gamma E V(s')]: finite horizon (V_T = 0, or -inf with
+    ``reach_goal``: the best path that reaches a terminal state by step T - 1) or the discounted
+    fixed point."""
     reward = normalize_reward(mdp, reward)
     B = reward.shape[0]
     v = reward.new_zeros((B, *mdp.state_shape))
+    if reach_goal:
+        if horizon is None or not bool(mdp.terminal.any()):
+            raise ValueError("reach_goal needs a finite horizon and terminal states")
+        v = torch.full_like(v, float("-inf"))
     if horizon is not None:
         gamma = 1.0 if gamma is None else float(gamma)
         vs, args = [v], []

@@ -98,7 +98,10 @@ class SoftPlan:
 
     def _from_centred(self, t: int) -> torch.Tensor:
         off = self._offset[t].to(self._centred.dtype).view(-1, *([1] * len(self.mdp.state_shape)))
-        return (self._centred[t] + off).masked_fill(~self.mdp.state_mask, 0.0)
+        v = self._centred[t]
+        # The kernels' finite stand-in for -inf (reach_goal: the goal is out of reach) shows as -inf.
+        v = (v + off).masked_fill(v <= 0.5 * gk.NEG, float("-inf"))
+        return v.masked_fill(~self.mdp.state_mask, 0.0)
 
     def centred_values(self, t: int | None = None) -> tuple[torch.Tensor, torch.Tensor]:
         """(v_t, c_t) with V_t = v_t + c_t: c_t (B,) float64 a per-map offset, v_t small.
@@ -227,6 +230,7 @@ def soft_value_iteration(
     max_iter: int = 100_000,
     method: Method = "auto",
     compile: bool = False,
+    reach_goal: bool = False,
 ) -> SoftPlan:
     """Soft value iteration; returns a :class:`SoftPlan` (values, log-policy on demand, iterations).
 
@@ -243,6 +247,9 @@ def soft_value_iteration(
             (partition when it applies and no gradient is being recorded, else log).
         compile: run the per-step kernels through ``torch.compile`` (worth it for large maps;
             the first call per shape pays a warm-up of seconds).
+        reach_goal: finite horizon only: trajectories must reach a terminal state by step T - 1
+            (V_T = -inf instead of 0), i.e. the MaxEnt distribution over goal-reaching paths of
+            goal-directed navigation (Ziebart et al. 2008). Needs terminal states.
     """
     reward = normalize_reward(mdp, reward)
     if horizon is not None:
@@ -258,6 +265,14 @@ def soft_value_iteration(
         gamma = float(gamma)
     if method not in ("auto", "log", "partition"):
         raise ValueError(f"method must be 'auto', 'log' or 'partition', got {method!r}")
+    if reach_goal:
+        if horizon is None:
+            raise ValueError("reach_goal needs a finite horizon")
+        if not bool(mdp.terminal.any()):
+            raise ValueError("reach_goal needs terminal (goal) states in the MDP")
+        if method == "partition":
+            raise ValueError("method='partition' does not apply with reach_goal (Z is 0 off the goals' reach)")
+        method = "log"
 
     if method != "log":
         from deep_irl.planning import partition
@@ -273,7 +288,7 @@ def soft_value_iteration(
 
     step = _backup_fn(mdp, reward, gamma, compile)
     if horizon is not None:
-        return _finite_log_plan(mdp, reward, horizon, gamma, step, compile)
+        return _finite_log_plan(mdp, reward, horizon, gamma, step, compile, reach_goal)
 
     v = reward.new_zeros((reward.shape[0], *mdp.state_shape))
     residual = float("inf")
@@ -296,7 +311,7 @@ def soft_value_iteration(
     return SoftPlan(mdp, reward, None, gamma, v, iterations=it, residual=residual, converged=converged)
 
 
-def _finite_log_plan(mdp, reward, horizon, gamma, step, compile) -> SoftPlan:
+def _finite_log_plan(mdp, reward, horizon, gamma, step, compile, reach_goal=False) -> SoftPlan:
     """Backward recursion on *centred* values: V_t = v_t + c_t with c_t the per-map maximum.
 
     V_t grows like t * log(A) with the horizon; in float32 a policy computed from such large
@@ -307,7 +322,9 @@ def _finite_log_plan(mdp, reward, horizon, gamma, step, compile) -> SoftPlan:
     fused = uses_grid_kernels(mdp, reward, gamma)
     off_state = gk.NEG if fused else float("-inf")
     v = reward.new_zeros((B, *mdp.state_shape))
-    if fused:
+    if reach_goal:
+        v = torch.full_like(v, gk.NEG)  # no trajectory may still be running after step T - 1
+    elif fused:
         v = v.masked_fill(~mdp.state_mask, gk.NEG)  # the fused kernel's convention
     centred = [v]
     offset = torch.zeros(horizon + 1, B, dtype=torch.float64, device=reward.device)
@@ -328,6 +345,7 @@ def _finite_log_plan(mdp, reward, horizon, gamma, step, compile) -> SoftPlan:
         mdp, reward, horizon, gamma, None, iterations=horizon, method="log", centred=centred_t, offset=offset
     )
     out.extras["compile"] = compile
+    out.extras["reach_goal"] = reach_goal
     return out
 
 

@@ -22,12 +22,15 @@ from deep_irl.planning.visitation import Starts
 class Trajectories:
     """N demonstrations: ``states`` (N, L) long flat indices padded with -1, ``lengths`` (N,),
     ``batch`` (N,) map index, optional ``actions`` (N, L) padded with -1 (action at each state; the
-    last may be -1 when the final action was not recorded)."""
+    last may be -1 when the final action was not recorded), optional ``horizons`` (N,): the steps
+    each demonstration is planned over (>= its length; goal-directed demonstrations may get more
+    room than they used)."""
 
     batch: torch.Tensor
     states: torch.Tensor
     lengths: torch.Tensor
     actions: torch.Tensor | None = None
+    horizons: torch.Tensor | None = None  # planned steps per demonstration (default: its length)
 
     @classmethod
     def from_lists(
@@ -72,7 +75,13 @@ class Trajectories:
             self.states.to(device),
             self.lengths.to(device),
             None if self.actions is None else self.actions.to(device),
+            None if self.horizons is None else self.horizons.to(device),
         )
+
+    @property
+    def planned_steps(self) -> torch.Tensor:
+        """Steps each demonstration is planned over: ``horizons`` or, by default, its length."""
+        return self.lengths if self.horizons is None else self.horizons
 
     def __len__(self) -> int:
         return self.states.shape[0]
@@ -109,14 +118,19 @@ class Trajectories:
         if bool((~ok & inside).any()):
             i, k = (int(v) for v in (~ok & inside).nonzero()[0])
             raise ValueError(f"demonstration {i} step {k} is on an impassable cell")
-        if horizon is not None and self.max_length > horizon:
-            raise ValueError(f"a demonstration has {self.max_length} states, more than the horizon {horizon}")
+        if horizon is not None and int(self.planned_steps.max()) > horizon:
+            raise ValueError(
+                f"a demonstration is planned over {int(self.planned_steps.max())} steps, more than the horizon {horizon}"
+            )
+        if self.horizons is not None and bool((self.horizons < self.lengths).any()):
+            raise ValueError("a demonstration's planned horizon is shorter than the demonstration")
 
     def start_times(self, horizon: int | None) -> torch.Tensor:
-        """Step at which each demonstration enters the plan: T - L (finite) or 0 (discounted)."""
+        """Step at which each demonstration enters the plan: T - (planned steps) (finite; T - L by
+        default) or 0 (discounted)."""
         if horizon is None:
             return torch.zeros_like(self.lengths)
-        return horizon - self.lengths
+        return horizon - self.planned_steps
 
     def starts(self, mdp: MDPLike, horizon: int | None, normalize: str = "map") -> Starts:
         """The demonstrations' own start distribution, each entering at its own start step."""

@@ -11,6 +11,7 @@ values, so memory stays O(T * B * S).
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import torch
@@ -121,59 +122,95 @@ def expected_visitation(
 
         return partition.visitation(plan, starts, per_action=per_action)
 
-    dtype = plan.values.dtype
-    live = (mdp.state_mask & ~mdp.terminal).to(dtype)
+    dtype = plan.reward.dtype
     if plan.horizon is None:
-        d = starts.to_dense(mdp, dtype)
-        pi = plan.policy()
-        total = torch.zeros_like(d)
-        total_sa = torch.zeros_like(pi) if per_action else None
-        for _ in range(max_iter):
-            total = total + d
-            m = (d * live).unsqueeze(1) * pi
-            if per_action:
-                total_sa = total_sa + m
-            d = plan.gamma * mdp.push(m)
-            if float(d.sum()) <= tol:
-                break
-        return total_sa if per_action else total
-
+        return policy_visitation(
+            mdp,
+            lambda t: plan.policy(),
+            starts,
+            None,
+            plan.gamma,
+            per_action=per_action,
+            tol=tol,
+            max_iter=max_iter,
+        )
     T = plan.horizon
-    fused = not per_action and uses_grid_kernels(mdp, plan.reward, plan.gamma)
-    if fused:
-        st = gk.stencil(mdp, dtype)
-        visit_step = gk.maybe_compiled(gk.log_visit_step, compile or plan.extras.get("compile", False))
+    if per_action or not uses_grid_kernels(mdp, plan.reward, plan.gamma):
+        return policy_visitation(mdp, plan.policy, starts, T, plan.gamma, per_action=per_action)
+    st = gk.stencil(mdp, dtype)
+    visit_step = gk.maybe_compiled(gk.log_visit_step, compile or plan.extras.get("compile", False))
+    live = (mdp.state_mask & ~mdp.terminal).to(dtype)
     times = torch.unique(starts.time).tolist()
     d = starts.to_dense(mdp, dtype, time=0)
     total = torch.zeros_like(d)
-    total_sa = None
     for t in range(T):
         if t > 0 and t in times:
             d = d + starts.to_dense(mdp, dtype, time=t)
         total = total + d
-        if t == T - 1 and not per_action:
+        if t == T - 1:
             break
-        if fused:
-            v_t, c_t = plan.centred_values(t)
-            v_next, c_next = plan.centred_values(t + 1)
-            shift = (c_next - c_t).to(dtype).view(-1, 1, 1)
-            d = visit_step(
-                d,
-                v_t,
-                v_next + shift,
-                plan.reward,
-                live,
-                mdp.state_mask,
-                st.moves,
-                st.log_corner_rev,
-                st.log_stay_weight,
-            )
-            continue
-        m = (d * live).unsqueeze(1) * plan.policy(t)
+        v_t, c_t = plan.centred_values(t)
+        v_next, c_next = plan.centred_values(t + 1)
+        shift = (c_next - c_t).to(dtype).view(-1, 1, 1)
+        d = visit_step(
+            d,
+            v_t,
+            v_next + shift,
+            plan.reward,
+            live,
+            mdp.state_mask,
+            st.moves,
+            st.log_corner_rev,
+            st.log_stay_weight,
+        )
+    return total
+
+
+def policy_visitation(
+    mdp: MDPLike,
+    policy: Callable[[int | None], torch.Tensor],
+    start: torch.Tensor | Starts,
+    horizon: int | None,
+    gamma: float = 1.0,
+    *,
+    per_action: bool = False,
+    tol: float = 1e-10,
+    max_iter: int = 100_000,
+    dtype: torch.dtype | None = None,
+) -> torch.Tensor:
+    """Visitations of any policy: ``policy(t)`` gives pi_t(a|s) as (B, A, *state) (t is None
+    for a stationary policy when ``horizon`` is None). Same conventions as
+    :func:`expected_visitation` (terminal mass counted once, start entries at their step)."""
+    starts = as_starts(start, mdp)
+    starts.check(mdp, horizon)
+    first = policy(0 if horizon is not None else None)
+    dtype = dtype or first.dtype
+    live = (mdp.state_mask & ~mdp.terminal).to(dtype)
+    d = starts.to_dense(mdp, dtype, time=0)
+    total = torch.zeros_like(d)
+    total_sa = None
+    if horizon is None:
+        pi = first
+        for _ in range(max_iter):
+            total = total + d
+            m = (d * live).unsqueeze(1) * pi
+            total_sa = m if total_sa is None else total_sa + m
+            d = gamma * mdp.push(m)
+            if float(d.sum()) <= tol:
+                break
+        return total_sa if per_action else total
+    times = torch.unique(starts.time).tolist()
+    for t in range(horizon):
+        if t > 0 and t in times:
+            d = d + starts.to_dense(mdp, dtype, time=t)
+        total = total + d
+        if t == horizon - 1 and not per_action:
+            break
+        m = (d * live).unsqueeze(1) * (first if t == 0 else policy(t))
         if per_action:
             total_sa = m if total_sa is None else total_sa + m
-        if t < T - 1:
+        if t < horizon - 1:
             d = mdp.push(m)
-            if plan.gamma != 1.0:
-                d = plan.gamma * d
+            if gamma != 1.0:
+                d = gamma * d
     return total_sa if per_action else total

@@ -1,0 +1,7 @@
+# Procedural outdoor navigation maps with goals (scripts/make_datasets.py, docs/worlds.md).
+path: data/navigation.npz
+split: [0.6, 0.2, 0.2]   # train / val / test, by terrain (map_group)
+split_seed: 0
+demos_per_map: null      # keep at most this many demonstrations per training map (null: all)
+max_maps: null           # use only the first maps of the file (tests, debugging)
+world_gamma: null        # discount for EVD; null: the dataset's meta.gamma

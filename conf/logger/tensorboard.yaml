@@ -1,0 +1,1 @@
+enabled: true         # events under <run dir>/tb (rank 0 only)

@@ -1,0 +1,8 @@
+# Soft value iteration settings (docs/mdp.md).
+horizon: demos     # demos: finite, T = longest demonstration of the batch (each enters at T - L);
+                   # an int T; or null: discounted with gamma < 1
+gamma: null        # null: 1.0 with a finite horizon
+method: auto       # auto | log | partition
+compile: false     # torch.compile the per-step kernels (pays a warm-up of seconds per shape)
+horizon_factor: 1.0  # with horizon=demos: plan each demonstration of L states over ceil(factor * L) steps
+reach_goal: false    # only trajectories that reach a goal count (goal-directed data; V_T = -inf)

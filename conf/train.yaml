@@ -1,0 +1,22 @@
+# deep-irl-train: one defaults list, then optional groups switched on from the command line.
+#   deep-irl-train                          # the default experiment (navigation)
+#   deep-irl-train experiment=objectworld   # another preset
+#   deep-irl-train debug=fast               # any run, tiny and deterministic
+defaults:
+  - data: navigation
+  - model: conv
+  - planner: default
+  - optim: adam
+  - trainer: default
+  - logger: tensorboard
+  - paths: default
+  - hydra: default
+  - _self_
+  - experiment: navigation
+  - optional debug: null
+
+task_name: train
+experiment_name: default
+seed: 0
+# The metric main() returns (for sweepers); null returns nothing.
+optimized_metric: null

@@ -1,0 +1,23 @@
+algorithm: maxent     # maxent (Deep MaxEnt IRL) | apprenticeship (Abbeel & Ng 2004, linear reward)
+steps: 300            # optimiser steps (maxent)
+batch_maps: 16        # maps per step
+eval_every: 100       # validation metrics every N steps (and at the end)
+eval_paths: false     # also plan paths (success / MHD) at intermediate evaluations
+eval_train: true      # report training-set metrics at the end
+eval_batch_maps: 32
+log_every: 25         # progress line every N steps
+image_every: 100      # TensorBoard map images every N steps
+image_maps: 3
+checkpoint_every: 100
+resume: false         # continue from <run dir>/checkpoints/last.safetensors
+grad_clip: null
+objective: visitation   # visitation: MaxEnt gradient D - D_E (fast, no graph) | likelihood: exact demo NLL by autograd
+reward_l2: 0.0         # penalty on the mean squared reward per map (keeps the loss bounded with stochastic dynamics)
+device: cpu           # cpu | cuda | auto
+threads: null         # torch CPU threads (null: torch's default)
+apprenticeship:
+  planner: soft       # soft (MaxEnt policy) | hard (greedy optimal policy)
+  iterations: 30
+  tol: 1.0e-4
+  reward_norm: 1.0    # ||w|| of the returned linear reward
+success_tolerance: 0.1  # a planned path succeeds if it reaches the goal with true cost <= (1 + tol) x expert's

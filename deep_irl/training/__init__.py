@@ -1,0 +1,1 @@
+"""Training: the Hydra app (train.py), problems and batches, checkpoints, TensorBoard, baselines."""

@@ -1,0 +1,157 @@
+"""A dataset split as planner tensors on one device, and batches of its maps.
+
+:class:`Problem` holds everything the training loop and the metrics need, built once: the MDP of
+all maps (padded), features, demonstrations, expert visitations and start entries, the true
+reward when there is one. :meth:`Problem.batch` selects maps without touching the disk.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from deep_irl.data import GridDataset, LatticeDataset
+from deep_irl.mdp import GridMDP, TabularMDP
+from deep_irl.planning import Starts, Trajectories
+
+
+@dataclass
+class Batch:
+    """Maps ``index`` of a problem: MDP, features, demos (map index re-numbered 0..B-1)."""
+
+    index: torch.Tensor
+    mdp: GridMDP | TabularMDP
+    features: torch.Tensor
+    demos: Trajectories
+    expert: torch.Tensor
+    starts: Starts
+    true_reward: torch.Tensor | None
+    horizon: int | None
+    gamma: float
+    reach_goal: bool = False
+
+    @property
+    def plan_kwargs(self) -> dict:
+        """The planner semantics of this batch (horizon, gamma, reach_goal)."""
+        kw: dict = {"horizon": self.horizon, "gamma": self.gamma}
+        if self.reach_goal:
+            kw["reach_goal"] = True
+        return kw
+
+    @property
+    def size(self) -> int:
+        return int(self.index.numel())
+
+
+class Problem:
+    """A dataset (split) ready for planning.
+
+    Args:
+        dataset: a :class:`GridDataset` or :class:`LatticeDataset`.
+        horizon: ``"demos"`` (finite, T = the longest demonstration of each batch; each
+            demonstration enters at step T - L), an int T, or None (discounted).
+        gamma: the planner's discount (1.0 with a finite horizon unless given).
+        horizon_factor: with ``"demos"``, plan each demonstration of L states over
+            ceil(factor * L) steps (goal-directed demonstrations may take detours; 1 otherwise).
+        reach_goal: model only trajectories that reach a goal within their horizon (the MaxEnt
+            distribution over goal-reaching paths; goal-directed datasets).
+        device: where tensors live.
+    """
+
+    def __init__(
+        self,
+        dataset: GridDataset | LatticeDataset,
+        horizon: int | str | None = "demos",
+        gamma: float | None = None,
+        device: str | torch.device = "cpu",
+        horizon_factor: float = 1.0,
+        reach_goal: bool = False,
+    ) -> None:
+        self.dataset = dataset
+        self.kind = "grid" if isinstance(dataset, GridDataset) else "lattice"
+        self.device = torch.device(device)
+        self.horizon_mode = horizon
+        if horizon is None and (gamma is None or gamma >= 1.0):
+            raise ValueError("discounted planning (horizon: null) needs planner.gamma < 1")
+        self.gamma = 1.0 if gamma is None else float(gamma)
+        self.horizon_factor = float(horizon_factor)
+        self.reach_goal = bool(reach_goal)
+        if self.horizon_factor < 1.0:
+            raise ValueError(f"planner.horizon_factor must be >= 1, got {horizon_factor}")
+        self.mdp = dataset.mdp(device=self.device)
+        self.features = dataset.feature_tensor(device=self.device)
+        self.demos = dataset.trajectory_tensor(device=self.device)
+        if self.kind == "grid":
+            self.true_reward = dataset.reward_tensor(device=self.device)
+            self.cell_size = np.asarray(dataset.cell_size, dtype=np.float64)
+        else:
+            tr = dataset.true_reward
+            self.true_reward = None if tr is None else torch.from_numpy(tr.astype(np.float32)).to(self.device)
+            self.cell_size = np.ones(dataset.n_maps)
+        self.n_maps = dataset.n_maps
+        if isinstance(horizon, int) and self.demos.max_length > horizon:
+            raise ValueError(
+                f"a demonstration has {self.demos.max_length} states, more than horizon {horizon}"
+            )
+
+    @property
+    def n_channels(self) -> int:
+        return self.features.shape[1]
+
+    @property
+    def feature_names(self) -> list[str]:
+        return list(self.dataset.feature_names)
+
+    def batch_horizon(self, demos: Trajectories) -> int | None:
+        if self.horizon_mode is None:
+            return None
+        if self.horizon_mode == "demos":
+            return int(demos.planned_steps.max())
+        return int(self.horizon_mode)
+
+    def batch(self, index: Sequence[int] | torch.Tensor | None = None) -> Batch:
+        """The maps ``index`` (all when None) with their demonstrations and statistics."""
+        if index is None:
+            idx = torch.arange(self.n_maps, device=self.device)
+        else:
+            idx = torch.as_tensor(index, dtype=torch.long, device=self.device)
+        mdp = self.mdp if index is None else self.mdp.select(idx)
+        remap = torch.full((self.n_maps,), -1, dtype=torch.long, device=self.device)
+        remap[idx] = torch.arange(idx.numel(), device=self.device)
+        keep = remap[self.demos.batch] >= 0
+        lengths = self.demos.lengths[keep]
+        horizons = None
+        if self.horizon_mode == "demos" and self.horizon_factor != 1.0:
+            horizons = torch.ceil(lengths.double() * self.horizon_factor).long()
+        demos = Trajectories(
+            remap[self.demos.batch[keep]],
+            self.demos.states[keep],
+            lengths,
+            None if self.demos.actions is None else self.demos.actions[keep],
+            horizons,
+        )
+        if len(demos) == 0:
+            raise ValueError(f"maps {idx.tolist()} hold no demonstrations")
+        horizon = self.batch_horizon(demos)
+        expert = demos.visitation(mdp, gamma=self.gamma, dtype=self.features.dtype)
+        starts = demos.starts(mdp, horizon)
+        true_reward = None if self.true_reward is None else self.true_reward[idx]
+        return Batch(
+            idx,
+            mdp,
+            self.features[idx],
+            demos,
+            expert,
+            starts,
+            true_reward,
+            horizon,
+            self.gamma,
+            self.reach_goal,
+        )
+
+    def map_batches(self, batch_size: int) -> list[torch.Tensor]:
+        """All maps in order, in chunks of ``batch_size`` (for evaluation)."""
+        return list(torch.arange(self.n_maps, device=self.device).split(batch_size))

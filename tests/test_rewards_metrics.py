@@ -1,0 +1,114 @@
+"""Reward networks (shapes, normalisation, numpy predict, gradients) and the metrics on
+hand-checked cases."""
+
+import numpy as np
+import pytest
+import torch
+
+from deep_irl.eval.metrics import (
+    demo_nll,
+    expected_value_difference,
+    modified_hausdorff,
+    planned_paths,
+    visitation_l1,
+)
+from deep_irl.mdp import GridMDP
+from deep_irl.planning import Trajectories, demo_log_likelihood
+from deep_irl.rewards import CellMLP, ConvReward, LinearReward
+
+
+@pytest.mark.parametrize("cls", [LinearReward, CellMLP, ConvReward])
+def test_reward_nets_map_features_to_rewards(cls):
+    net = cls(3)
+    x = torch.randn(2, 3, 5, 7)
+    assert net(x).shape == (2, 5, 7)
+    assert np.allclose(net.predict(x.numpy()), net(x).detach().numpy(), atol=1e-6)
+    sa = cls(3, n_outputs=9)
+    assert sa(x).shape == (2, 9, 5, 7)
+    neg = cls(3, output="negative")
+    torch.nn.init.normal_(next(p for n, p in neg.named_parameters() if "weight" in n))
+    assert (neg(x) < 0).all()
+    out = neg(x).sum()
+    out.backward()
+    assert any(p.grad is not None and p.grad.abs().sum() > 0 for p in neg.parameters())
+    with pytest.raises(ValueError, match="expected features"):
+        net(torch.randn(2, 4, 5, 7))
+
+
+def test_cell_networks_also_take_lattice_nodes_and_conv_does_not():
+    x = torch.randn(2, 3, 11)
+    assert CellMLP(3)(x).shape == (2, 11) and LinearReward(3)(x).shape == (2, 11)
+    with pytest.raises(ValueError, match="grid"):
+        ConvReward(3)(x)
+
+
+def test_normalisation_is_fitted_on_masked_cells_and_stored_as_buffers():
+    net = LinearReward(2)
+    feats = torch.zeros(1, 2, 2, 2)
+    feats[0, 0] = torch.tensor([[1.0, 3.0], [100.0, 100.0]])
+    feats[0, 1] = 5.0
+    mask = torch.tensor([[[True, True], [False, False]]])
+    net.fit_normalization(feats, mask)
+    assert torch.allclose(net.feature_mean, torch.tensor([2.0, 5.0]))
+    assert torch.allclose(net.feature_std, torch.tensor([1.0, 1.0]))  # constant channel keeps std 1
+    assert {"feature_mean", "feature_std"} <= set(net.state_dict())
+    with torch.no_grad():
+        net.linear.weight.fill_(1.0)
+    assert torch.allclose(net(feats)[0, 0], torch.tensor([-1.0, 1.0]))
+
+
+def test_modified_hausdorff_hand_checked():
+    a = np.array([[0, 0], [0, 1], [0, 2]])
+    b = np.array([[1, 0], [1, 1], [1, 2]])
+    assert modified_hausdorff(a, b) == 1.0
+    c = np.array([[0, 0], [0, 1], [0, 2], [0, 5]])  # one extra point 3 away from a's end
+    assert abs(modified_hausdorff(a, c) - 0.75) < 1e-12  # max(0, (0 + 0 + 0 + 3) / 4)
+    assert modified_hausdorff(a, a) == 0.0
+
+
+def test_visitation_l1():
+    d = torch.tensor([[[1.0, 0.0], [0.5, 0.5]]])
+    e = torch.tensor([[[0.0, 1.0], [0.5, 0.5]]])
+    assert visitation_l1(d, e).tolist() == [2.0]
+
+
+def test_evd_is_zero_for_the_true_reward_and_positive_for_a_wrong_one():
+    # A 1 x 5 corridor, reward +1 at the right end: the wrong reward sends the agent left.
+    mdp = GridMDP(torch.ones(1, 1, 5, dtype=torch.bool), 4, invalid="stay")
+    true = torch.tensor([[[0.0, 0.0, 0.0, 0.0, 1.0]]])
+    wrong = torch.tensor([[[1.0, 0.0, 0.0, 0.0, 0.0]]])
+    assert abs(float(expected_value_difference(mdp, true, true, 0.9))) < 1e-8
+    evd = float(expected_value_difference(mdp, true, wrong, 0.9))
+    # Hand-checked: optimal values 0.9^(4-c) / 0.1 from column c; the wrong policy goes left for
+    # ever, so under the true reward it collects only the +1 of a start in column 4.
+    expected = np.mean([0.9 ** (4 - c) / 0.1 for c in range(5)]) - 1 / 5
+    assert abs(evd - expected) < 1e-6
+
+
+def test_planned_paths_and_demo_nll():
+    # . . .
+    # . # .
+    # . . G     cost 1 everywhere but (0, 1) and (0, 2), which cost 10: the best path from
+    # (0, 0) to (2, 2) goes down the left column and along the bottom.
+    passable = torch.ones(1, 3, 3, dtype=torch.bool)
+    passable[0, 1, 1] = False
+    goals = torch.zeros(1, 3, 3, dtype=torch.bool)
+    goals[0, 2, 2] = True
+    mdp = GridMDP(passable, 8, goals=goals)
+    reward = -torch.ones(1, 3, 3)
+    reward[0, 0, 1] = reward[0, 0, 2] = -10.0
+    demos = Trajectories.from_lists([[0, 3, 6, 7, 8]])
+    ((cells, reached),) = planned_paths(mdp, reward, demos)
+    assert reached
+    # (1, 0) -> (2, 1) would cut the wall's corner, so the path goes round: 5 cells, cost 5.
+    assert cells.tolist() == [[0, 0], [1, 0], [2, 0], [2, 1], [2, 2]]
+    # Over exactly its 5 states the demonstration is the only cheap goal-reaching path (NLL ~ 0);
+    # planned over 6 steps it competes with paths that wait one step.
+    assert demo_nll(mdp, reward, demos, horizon=5, reach_goal=True) < 1e-6
+    demos.horizons = torch.tensor([6])
+    nll = demo_nll(mdp, reward, demos, horizon=6, reach_goal=True)
+    ll = demo_log_likelihood(mdp, reward, demos, horizon=6, reach_goal=True)
+    assert abs(nll + float(ll[0])) < 1e-6 and nll > 0
+    # Out of reach within the horizon: not reached.
+    ((_, reached),) = planned_paths(mdp, reward, demos, horizon_factor=0.4)
+    assert not reached
