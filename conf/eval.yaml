@@ -9,3 +9,8 @@ hydra:
   run:
     dir: outputs/eval/${now:%Y-%m-%d_%H-%M-%S}
   output_subdir: null
+driving:            # lattice (highway) runs: closed-loop driving in highway-env
+  episodes: 50      # 0: skip
+  seed: 1000        # episodes use seeds seed .. seed + episodes - 1 (collection used 0..19)
+  baselines: [expert, idle, random]
+  record: true      # one episode of the learned policy as a TensorBoard video

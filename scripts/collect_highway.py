@@ -152,6 +152,7 @@ def collect(
         true_reward=np.stack([p.env_reward for p in pads]).astype(np.float32),
         action_names=list(ACTION_NAMES),
         extras=extras,
+        map_group=np.asarray(extras["episode"], dtype=np.int64),  # split by episode, not by decision
         meta=meta,
     )
     return ds, summary

@@ -147,3 +147,31 @@ def test_apprenticeship_baseline_runs_in_the_same_app(tmp_path):
                 "logger.enabled=false",
             )
         )
+
+
+def test_lattice_irl_short_run_and_closed_loop_driving(tmp_path):
+    cfg = make_cfg(
+        tmp_path,
+        "experiment=highway_lattice",
+        "debug=fast",
+        "data.max_maps=150",
+        "trainer.steps=20",
+        "trainer.batch_maps=16",
+        "logger.enabled=false",
+    )
+    metrics, objs = train(cfg)
+    assert (
+        metrics["test/action_accuracy"] > 0.5 and metrics["test/nll"] < 1.6
+    )  # log(5) = 1.61: better than uniform
+    from deep_irl.data import load_dataset
+    from deep_irl.eval import driving
+
+    model = objs["model"]
+    ds = load_dataset(PROJECT_ROOT / "data" / "highway.npz").subset(range(40))
+    ranking = driving.reward_ranking(model, ds)
+    assert set(ranking) >= {"risk", "lane", "speed"}
+    assert all(-1 <= r["learned"] <= 1 for r in ranking.values())
+    res = driving.closed_loop(model, episodes=1, seed=1000, baselines=("idle",))
+    assert set(res) == {"learned", "idle"}
+    for r in res.values():
+        assert {"crash_rate", "mean_return", "mean_speed", "right_lane_share"} <= set(r)

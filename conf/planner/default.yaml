@@ -6,3 +6,5 @@ method: auto       # auto | log | partition
 compile: false     # torch.compile the per-step kernels (pays a warm-up of seconds per shape)
 horizon_factor: 1.0  # with horizon=demos: plan each demonstration of L states over ceil(factor * L) steps
 reach_goal: false    # only trajectories that reach a goal count (goal-directed data; V_T = -inf)
+align: end           # end: a demonstration ends at the horizon (or a goal); start: it starts at step 0
+                     # (a prefix, e.g. one decision at a lattice's root; likelihood objective)

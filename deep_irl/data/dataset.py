@@ -181,7 +181,9 @@ class GridDataset:
                 if tr.shape != p.shape or not np.all(np.isfinite(tr)):
                     self._fail(f"map {i}: true_reward must be finite with shape {p.shape}", "Fix it.")
         if self.map_group is not None and self.map_group.shape != (n,):
-            self._fail(f"map_group has {self.map_group.shape[0]} entries for {n} maps", "Give one group per map.")
+            self._fail(
+                f"map_group has {self.map_group.shape[0]} entries for {n} maps", "Give one group per map."
+            )
         if self.traj_map.shape != (len(self.trajectories),):
             self._fail(
                 f"{self.traj_map.shape[0]} map indices for {len(self.trajectories)} trajectories",
@@ -287,14 +289,7 @@ class GridDataset:
     def split(self, fractions: Sequence[float] = (0.7, 0.15, 0.15), seed: int = 0) -> tuple[GridDataset, ...]:
         """Split *by map* (no map is shared between parts), shuffled with ``seed``; with
         ``map_group``, by group (maps of one group stay on one side)."""
-        if self.map_group is None:
-            return tuple(self.subset(ix) for ix in split_indices(self.n_maps, fractions, seed))
-        groups = np.unique(self.map_group)
-        parts = split_indices(len(groups), fractions, seed)
-        return tuple(
-            self.subset([i for i in range(self.n_maps) if self.map_group[i] in set(groups[p].tolist())])
-            for p in parts
-        )
+        return tuple(self.subset(ix) for ix in _group_split(self.n_maps, self.map_group, fractions, seed))
 
     # ------------------------------------------------------------------ tensors for the planner
     def mdp(self, map_indices: Sequence[int] | None = None, device: str | torch.device = "cpu") -> GridMDP:
@@ -463,6 +458,8 @@ class LatticeDataset:
         true_reward: optional float (N, S) (e.g. the environment's reward on each node).
         action_names: A names.
         extras: named per-lattice arrays (N, ...) (e.g. outcome, speed, crashed).
+        map_group: optional (N,) int group of each lattice (e.g. its episode: decisions of one
+            episode are correlated): :meth:`split` keeps a group on one side.
         meta: provenance.
     """
 
@@ -477,11 +474,14 @@ class LatticeDataset:
     true_reward: np.ndarray | None = None
     action_names: list[str] | None = None
     extras: dict = field(default_factory=dict)
+    map_group: np.ndarray | None = None
     meta: dict = field(default_factory=dict)
     source: str = "<memory>"
 
     def __post_init__(self) -> None:
         self.traj_map = np.asarray(self.traj_map, dtype=np.int64).reshape(-1)
+        if self.map_group is not None:
+            self.map_group = np.asarray(self.map_group, dtype=np.int64).reshape(-1)
         self.validate()
 
     @property
@@ -535,6 +535,10 @@ class LatticeDataset:
             self._fail("one lattice index per trajectory is needed", "Fix traj_map.")
         if self.actions is not None and len(self.actions) != len(self.trajectories):
             self._fail("one action array per trajectory is needed", "Fix actions.")
+        if self.map_group is not None and self.map_group.shape != (N,):
+            self._fail(
+                f"map_group has {self.map_group.shape[0]} entries for {N} lattices", "Give one per lattice."
+            )
         for key, arr in self.extras.items():
             if np.asarray(arr).shape[:1] != (N,):
                 self._fail(f"extra {key!r} has shape {np.asarray(arr).shape}, expected (N, ...)", "Fix it.")
@@ -588,6 +592,7 @@ class LatticeDataset:
             true_reward=None if self.true_reward is None else self.true_reward[idx],
             action_names=self.action_names,
             extras={k: np.asarray(v)[idx] for k, v in self.extras.items()},
+            map_group=None if self.map_group is None else self.map_group[idx],
             meta=dict(self.meta),
             source=self.source,
         )
@@ -595,8 +600,8 @@ class LatticeDataset:
     def split(
         self, fractions: Sequence[float] = (0.7, 0.15, 0.15), seed: int = 0
     ) -> tuple[LatticeDataset, ...]:
-        """Split by lattice, shuffled with ``seed``."""
-        return tuple(self.subset(ix) for ix in split_indices(self.n_maps, fractions, seed))
+        """Split by lattice, shuffled with ``seed``; with ``map_group`` (episodes), by group."""
+        return tuple(self.subset(ix) for ix in _group_split(self.n_maps, self.map_group, fractions, seed))
 
     def mdp(self, indices: Sequence[int] | None = None, device: str | torch.device = "cpu") -> TabularMDP:
         idx = slice(None) if indices is None else np.asarray(indices, dtype=np.int64)
@@ -654,6 +659,8 @@ class LatticeDataset:
             arrays["action_names"] = np.array(self.action_names, dtype=str)
         for k, v in self.extras.items():
             arrays[f"extra_{k}"] = np.asarray(v)
+        if self.map_group is not None:
+            arrays["map_group"] = self.map_group
         atomic_savez(path, arrays)
 
     @classmethod
@@ -693,6 +700,7 @@ class LatticeDataset:
             true_reward=z["true_reward"] if "true_reward" in z else None,
             action_names=[str(s) for s in z["action_names"]] if "action_names" in z else None,
             extras={k[len("extra_") :]: z[k] for k in z.files if k.startswith("extra_")},
+            map_group=z["map_group"] if "map_group" in z else None,
             meta=_json_loads(str(z["meta_json"])) if "meta_json" in z else {},
             source=name,
         )
@@ -707,6 +715,27 @@ def load_dataset(path: str | os.PathLike) -> GridDataset | LatticeDataset:
     if kind == "lattice":
         return LatticeDataset.load(path)
     raise DatasetError(f"{path}: unknown dataset kind {kind!r}. Expected 'grid' or 'lattice'.")
+
+
+def _group_split(n: int, groups: np.ndarray | None, fractions: Sequence[float], seed: int) -> list[list[int]]:
+    """Indices 0..n-1 split by ``split_indices`` over items, or over groups when given."""
+    if groups is None:
+        parts = split_indices(n, fractions, seed)
+        unit = "maps"
+    else:
+        names = np.unique(groups)
+        parts = [
+            np.flatnonzero(np.isin(groups, names[p])).tolist()
+            for p in split_indices(len(names), fractions, seed)
+        ]
+        unit = f"groups ({len(names)} in all)"
+    for frac, part in zip(fractions, parts, strict=True):
+        if frac > 0 and not part:
+            raise DatasetError(
+                f"splitting {n} maps by fractions {list(fractions)} leaves a part empty: too few {unit}. "
+                "Use more maps or other fractions."
+            )
+    return parts
 
 
 def split_indices(n: int, fractions: Sequence[float], seed: int) -> list[list[int]]:

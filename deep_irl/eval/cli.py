@@ -16,7 +16,7 @@ import hydra
 import torch
 from omegaconf import DictConfig, OmegaConf
 
-from deep_irl.data import load_dataset
+from deep_irl.data import LatticeDataset, load_dataset
 from deep_irl.eval.evaluate import evaluate
 from deep_irl.training.checkpoint import load_checkpoint, read_metadata
 from deep_irl.training.problem import Problem
@@ -69,6 +69,7 @@ def run_eval(cfg: DictConfig) -> dict:
         device=device,
         horizon_factor=float(run_cfg.planner.get("horizon_factor", 1.0)),
         reach_goal=bool(run_cfg.planner.get("reach_goal", False)),
+        align=str(run_cfg.planner.get("align", "end")),
     )
     model, _ = load_trained(path, problem.n_channels, device)
     metrics = evaluate(
@@ -79,6 +80,8 @@ def run_eval(cfg: DictConfig) -> dict:
         planner_kwargs=planner_kwargs(run_cfg),
         success_tolerance=float(run_cfg.trainer.get("success_tolerance", 0.1)),
     )
+    if isinstance(ds, LatticeDataset) and int(cfg.driving.episodes) > 0:
+        metrics.update(drive(model, ds, cfg, path.parent.parent))
     metrics["checkpoint"] = str(path)
     metrics["split"] = cfg.split
     out = Path(cfg.out) if cfg.out else path.parent.parent / f"eval_{cfg.split}.json"
@@ -87,6 +90,33 @@ def run_eval(cfg: DictConfig) -> dict:
         print(f"{k:24s} {v:.4f}" if isinstance(v, float) else f"{k:24s} {v}")
     print(f"written to {out}")
     return metrics
+
+
+def drive(model, ds: LatticeDataset, cfg: DictConfig, run_dir: Path) -> dict:
+    """Closed-loop driving against the baselines, a recorded episode and reward-per-feature plots,
+    logged to the run's TensorBoard; returns flat metrics (driving/<policy>/<metric>)."""
+    from deep_irl.eval import driving
+    from deep_irl.training.tb import Logger
+
+    d = cfg.driving
+    results = driving.closed_loop(model, int(d.episodes), int(d.seed), tuple(d.baselines))
+    flat = {
+        f"driving/{p}/{k}": v
+        for p, res in results.items()
+        for k, v in res.items()
+        if isinstance(v, (int, float)) and not isinstance(v, bool)
+    }
+    ranking = driving.reward_ranking(model, ds)
+    flat.update({f"ranking/{f}/{k}": v for f, r in ranking.items() for k, v in r.items()})
+    logger = Logger(str(run_dir / "tb"))
+    logger.scalars({k: float(v) for k, v in flat.items()}, 0)
+    logger.figure("reward/per_feature", driving.reward_feature_figure(model, ds), 0)
+    if d.record:
+        frames = driving.record_learned_episode(model, seed=int(d.seed))
+        logger.video("driving/learned_episode", frames, 0)
+        flat["driving/recorded_frames"] = int(len(frames))
+    logger.close()
+    return flat
 
 
 @hydra.main(version_base="1.3", config_path=CONF_DIR, config_name="eval")

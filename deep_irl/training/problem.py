@@ -58,6 +58,10 @@ class Problem:
             ceil(factor * L) steps (goal-directed demonstrations may take detours; 1 otherwise).
         reach_goal: model only trajectories that reach a goal within their horizon (the MaxEnt
             distribution over goal-reaching paths; goal-directed datasets).
+        align: ``"end"`` (a demonstration of L states is planned as the last L steps: it ends
+            at the horizon or a goal) or ``"start"`` (it starts at step 0 and is a prefix of a
+            T-step trajectory, e.g. one decision at a lattice's root; needs an int horizon and
+            the likelihood objective).
         device: where tensors live.
     """
 
@@ -69,6 +73,7 @@ class Problem:
         device: str | torch.device = "cpu",
         horizon_factor: float = 1.0,
         reach_goal: bool = False,
+        align: str = "end",
     ) -> None:
         self.dataset = dataset
         self.kind = "grid" if isinstance(dataset, GridDataset) else "lattice"
@@ -81,6 +86,11 @@ class Problem:
         self.reach_goal = bool(reach_goal)
         if self.horizon_factor < 1.0:
             raise ValueError(f"planner.horizon_factor must be >= 1, got {horizon_factor}")
+        if align not in ("end", "start"):
+            raise ValueError(f"planner.align must be 'end' or 'start', got {align!r}")
+        if align == "start" and not isinstance(horizon, int):
+            raise ValueError("planner.align=start needs an integer planner.horizon")
+        self.align = align
         self.mdp = dataset.mdp(device=self.device)
         self.features = dataset.feature_tensor(device=self.device)
         self.demos = dataset.trajectory_tensor(device=self.device)
@@ -124,7 +134,9 @@ class Problem:
         keep = remap[self.demos.batch] >= 0
         lengths = self.demos.lengths[keep]
         horizons = None
-        if self.horizon_mode == "demos" and self.horizon_factor != 1.0:
+        if self.align == "start":
+            horizons = torch.full_like(lengths, int(self.horizon_mode))
+        elif self.horizon_mode == "demos" and self.horizon_factor != 1.0:
             horizons = torch.ceil(lengths.double() * self.horizon_factor).long()
         demos = Trajectories(
             remap[self.demos.batch[keep]],

@@ -146,6 +146,7 @@ def train(cfg: DictConfig) -> tuple[dict, dict]:
             device=device,
             horizon_factor=float(cfg.planner.get("horizon_factor", 1.0)),
             reach_goal=bool(cfg.planner.get("reach_goal", False)),
+            align=str(cfg.planner.get("align", "end")),
         )
         for name, ds in (("train", train_ds), ("val", val_ds), ("test", test_ds))
         if ds.n_maps > 0 and len(ds) > 0

@@ -1,0 +1,118 @@
+"""Closed-loop evaluation of a lattice reward: drive highway-env with the policy that plans on the
+TTC lattice under the learned reward, against the expert, IDLE and random baselines.
+
+Also: what the learned reward says about each feature (partial dependence of the reward on
+collision risk, lane and speed, as plots) and whether it ranks them the way the environment's
+reward does (the sign of Spearman's rank correlation between feature and reward over the
+lattice nodes of a dataset, for the learned and for the environment's reward).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from deep_irl.data import LatticeDataset
+from deep_irl.rewards import RewardNet
+
+# Features whose ranking the environment's reward fixes (docs/highway.md): collision risk lowers
+# it, the right-most lane and speed raise it.
+RANKED_FEATURES = ("risk", "collision", "lane", "rightmost", "speed")
+
+
+def reward_fn(model: RewardNet):
+    """Node features (S, F) -> rewards (S,) with ``model`` (what LatticePlanner calls)."""
+
+    def fn(features: np.ndarray) -> np.ndarray:
+        return model.predict(np.asarray(features, dtype=np.float32).T[None])[0]
+
+    return fn
+
+
+def closed_loop(
+    model: RewardNet,
+    episodes: int = 50,
+    seed: int = 1000,
+    baselines: tuple[str, ...] = ("expert", "idle", "random"),
+) -> dict:
+    """Drive ``episodes`` seeded episodes with each policy; returns {policy: metrics} (crash rate,
+    mean return under the env's reward, mean speed, right-lane share, ...; deep_irl.envs.driving)."""
+    from deep_irl.envs.driving import LatticePlanner, RandomPolicy, evaluate, expert_policy, idle_policy
+
+    policies = {"learned": LatticePlanner(reward_fn(model))}
+    makers = {"expert": expert_policy, "idle": lambda: idle_policy, "random": lambda: RandomPolicy(seed)}
+    for name in baselines:
+        policies[name] = makers[name]()
+    out = {}
+    for name, policy in policies.items():
+        res = evaluate(policy, episodes, seed=seed)
+        out[name] = {k: v for k, v in res.items() if not isinstance(v, list)}
+    return out
+
+
+def record_learned_episode(model: RewardNet, seed: int = 1000) -> np.ndarray:
+    """(T, H, W, 3) uint8 frames of one episode driven by the learned reward."""
+    from deep_irl.envs.driving import LatticePlanner, record_episode
+
+    return record_episode(LatticePlanner(reward_fn(model)), seed=seed)
+
+
+def _spearman(x: np.ndarray, y: np.ndarray) -> float:
+    from scipy.stats import spearmanr
+
+    if np.all(x == x[0]) or np.all(y == y[0]):
+        return 0.0
+    return float(spearmanr(x, y).statistic)
+
+
+def reward_ranking(model: RewardNet, dataset: LatticeDataset) -> dict:
+    """For each ranked feature: Spearman(feature, learned reward), Spearman(feature, env reward)
+    over the live (non-padding) nodes of ``dataset``, and whether their signs agree."""
+    if dataset.true_reward is None:
+        raise ValueError("reward_ranking needs the environment's reward (LatticeDataset.true_reward)")
+    feats = dataset.node_features  # (N, S, F)
+    learned = model.predict(np.transpose(feats, (0, 2, 1)))  # (N, S)
+    live = ~dataset.terminal | (dataset.true_reward != 0)
+    if "n_real" in dataset.extras:
+        live &= np.arange(feats.shape[1])[None] < np.asarray(dataset.extras["n_real"])[:, None]
+    out = {}
+    names = list(dataset.feature_names)
+    for f in RANKED_FEATURES:
+        if f not in names:
+            continue
+        x = feats[..., names.index(f)][live]
+        rl = _spearman(x, learned[live])
+        re = _spearman(x, dataset.true_reward[live])
+        out[f] = {"learned": rl, "env": re, "agrees": bool(np.sign(rl) == np.sign(re))}
+    return out
+
+
+def partial_dependence(model: RewardNet, dataset: LatticeDataset, feature: str, grid: int = 11):
+    """Mean learned reward over the dataset's nodes with ``feature`` set to each grid value
+    (features are in [0, 1]): (values, mean reward)."""
+    names = list(dataset.feature_names)
+    k = names.index(feature)
+    feats = dataset.node_features.reshape(-1, len(names))
+    feats = feats[np.random.default_rng(0).permutation(len(feats))[:5000]]
+    values = np.linspace(0.0, 1.0, grid)
+    means = []
+    for v in values:
+        x = feats.copy()
+        x[:, k] = v
+        means.append(float(model.predict(x.T[None])[0].mean()))
+    return values, np.array(means)
+
+
+def reward_feature_figure(model: RewardNet, dataset: LatticeDataset, features=("risk", "lane", "speed")):
+    """A matplotlib figure: learned reward against each feature (partial dependence)."""
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(4 * len(features), 3))
+    for i, f in enumerate(features):
+        ax = fig.add_subplot(1, len(features), i + 1)
+        x, y = partial_dependence(model, dataset, f)
+        ax.plot(x, y, marker="o")
+        ax.set_xlabel(f)
+        ax.set_ylabel("learned reward (mean over nodes)")
+        ax.set_title(f"reward vs {f}")
+    fig.tight_layout()
+    return fig
