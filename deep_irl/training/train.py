@@ -32,6 +32,7 @@ from deep_irl.data import GridDataset, LatticeDataset, load_dataset
 from deep_irl.eval.evaluate import evaluate
 from deep_irl.planning import demo_log_likelihood, expected_visitation, maxent_loss, soft_value_iteration
 from deep_irl.rewards import RewardNet
+from deep_irl.training import distributed
 from deep_irl.training.apprenticeship import apprenticeship_learning
 from deep_irl.training.checkpoint import load_checkpoint, save_checkpoint
 from deep_irl.training.problem import Problem
@@ -121,12 +122,19 @@ def run_dir_of(cfg: DictConfig) -> Path:
 # ---------------------------------------------------------------------- training
 def train(cfg: DictConfig) -> tuple[dict, dict]:
     """Train one model as configured; returns (metrics, objects)."""
+    job = distributed.from_env()
+    if job.enabled and not cfg.paths.get("run_dir"):
+        raise ValueError(
+            "data-parallel runs need one run directory for all processes: pass paths.run_dir=<dir> "
+            "(and hydra.run.dir=<dir>), since ${now} resolves per process"
+        )
     run_dir = run_dir_of(cfg)
-    run_dir.mkdir(parents=True, exist_ok=True)
     ckpt_dir = run_dir / "checkpoints"
     last_ckpt = ckpt_dir / "last.safetensors"
     resolved = OmegaConf.to_container(cfg, resolve=True)
-    (run_dir / "config.yaml").write_text(OmegaConf.to_yaml(cfg, resolve=True))
+    if job.is_main:
+        run_dir.mkdir(parents=True, exist_ok=True)
+        (run_dir / "config.yaml").write_text(OmegaConf.to_yaml(cfg, resolve=True))
 
     # --- seeding (one block; batch sampling uses its own numpy Generator) ---
     seed = int(cfg.seed)
@@ -134,7 +142,7 @@ def train(cfg: DictConfig) -> tuple[dict, dict]:
     rng = np.random.default_rng(seed)
     torch.set_num_threads(int(cfg.trainer.get("threads") or torch.get_num_threads()))
 
-    device = resolve_device(cfg.trainer.device)
+    job, device = distributed.setup(resolve_device(cfg.trainer.device))
     train_ds, val_ds, test_ds = load_splits(cfg)
     horizon = cfg.planner.horizon
     gamma = cfg.planner.gamma
@@ -155,8 +163,7 @@ def train(cfg: DictConfig) -> tuple[dict, dict]:
     model = build_model(cfg, train_p).to(device)
     wg = world_gamma(cfg, train_ds)
     kw = planner_kwargs(cfg)
-    rank0 = int(os.environ.get("RANK", "0")) == 0
-    logger = Logger(str(run_dir / "tb") if cfg.logger.enabled and rank0 else None)
+    logger = Logger(str(run_dir / "tb") if cfg.logger.enabled and job.is_main else None)
     tcfg = cfg.trainer
     log.info(
         "run dir %s | %s | train %s maps / %s demos",
@@ -169,6 +176,8 @@ def train(cfg: DictConfig) -> tuple[dict, dict]:
     history: list[dict] = []
     t_start = time.perf_counter()
     if tcfg.algorithm == "apprenticeship":
+        if job.enabled:
+            raise ValueError("the apprenticeship baseline runs in one process; launch it without torchrun")
         history = apprenticeship_learning(
             model,
             train_p,
@@ -189,12 +198,22 @@ def train(cfg: DictConfig) -> tuple[dict, dict]:
             step = int(meta["step"])
             history = meta["extra"].get("history", [])
             log.info("resumed from %s at step %d", last_ckpt, step)
+        if job.enabled and int(tcfg.batch_maps) % job.world_size:
+            raise ValueError(
+                f"trainer.batch_maps={tcfg.batch_maps} must be a multiple of the {job.world_size} processes "
+                "(equal shares make the averaged gradient the whole batch's)"
+            )
+        ddp_model = distributed.wrap(model, job, device)
         step = _maxent_loop(
-            cfg, model, optimizer, problems, rng, step, logger, last_ckpt, resolved, history, wg
+            cfg, ddp_model, optimizer, problems, rng, step, logger, last_ckpt, resolved, history, wg, job
         )
     else:
         raise ValueError(f"trainer.algorithm must be 'maxent' or 'apprenticeship', got {tcfg.algorithm!r}")
     train_seconds = time.perf_counter() - t_start
+    if not job.is_main:  # rank 0 evaluates and writes; the others are done
+        job.barrier()
+        job.close()
+        return {"steps": step, "rank": job.rank}, {"model": model, "problems": problems, "run_dir": run_dir}
 
     # --- final evaluation on the held-out maps ---
     metrics: dict = {"steps": step, "train_seconds": train_seconds, "run_dir": str(run_dir)}
@@ -226,10 +245,17 @@ def train(cfg: DictConfig) -> tuple[dict, dict]:
     tmp.write_text(json.dumps({"metrics": metrics, "history": history[-200:]}, indent=2, default=float))
     tmp.replace(run_dir / "metrics.json")
     _print_summary(metrics, run_dir, last_ckpt, logger.log_dir)
+    job.barrier()
+    job.close()
     return metrics, {"model": model, "problems": problems, "run_dir": run_dir, "history": history}
 
 
-def _maxent_loop(cfg, model, optimizer, problems, rng, step, logger, last_ckpt, resolved, history, wg) -> int:
+def _maxent_loop(
+    cfg, model, optimizer, problems, rng, step, logger, last_ckpt, resolved, history, wg, job=None
+) -> int:
+    """Deep MaxEnt IRL steps until ``trainer.steps``; ``model`` may be DDP-wrapped (``job``)."""
+    job = job or distributed.Dist()
+    net = distributed.unwrap(model)
     tcfg = cfg.trainer
     train_p = problems["train"]
     kw = planner_kwargs(cfg)
@@ -241,8 +267,8 @@ def _maxent_loop(cfg, model, optimizer, problems, rng, step, logger, last_ckpt, 
     if objective_kind not in ("visitation", "likelihood"):
         raise ValueError(f"trainer.objective must be 'visitation' or 'likelihood', got {objective_kind!r}")
     while step < n_steps:
-        idx = np.sort(rng.choice(train_p.n_maps, size=batch_maps, replace=False))
-        batch = train_p.batch(idx)
+        idx = np.sort(rng.choice(train_p.n_maps, size=batch_maps, replace=False))  # same on every rank
+        batch = train_p.batch(job.share(idx))
         t0 = time.perf_counter()
         reward = model(batch.features)
         if objective_kind == "visitation":
@@ -297,9 +323,11 @@ def _maxent_loop(cfg, model, optimizer, problems, rng, step, logger, last_ckpt, 
             },
             step,
         )
+        if not job.is_main:
+            continue  # rank 0 evaluates, logs and checkpoints
         if tcfg.eval_every and (step % int(tcfg.eval_every) == 0 or step == n_steps) and "val" in problems:
             res = evaluate(
-                model,
+                net,
                 problems["val"],
                 batch_size=int(tcfg.eval_batch_maps),
                 world_gamma=wg,
@@ -310,11 +338,11 @@ def _maxent_loop(cfg, model, optimizer, problems, rng, step, logger, last_ckpt, 
             logger.scalars({f"val/{k}": v for k, v in res.items() if isinstance(v, float)}, step)
             row.update({f"val/{k}": v for k, v in res.items()})
         if tcfg.image_every and (step % int(tcfg.image_every) == 0 or step == n_steps):
-            _log_images(model, image_maps, int(tcfg.image_maps), logger, step, kw)
+            _log_images(net, image_maps, int(tcfg.image_maps), logger, step, kw)
         if tcfg.checkpoint_every and (step % int(tcfg.checkpoint_every) == 0 or step == n_steps):
             save_checkpoint(
                 last_ckpt,
-                model,
+                net,
                 optimizer,
                 config=resolved,
                 step=step,
