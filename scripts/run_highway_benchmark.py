@@ -44,7 +44,14 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--model", default="cell_mlp")
     ap.add_argument("--out", default=str(ROOT / "docs"))
     ap.add_argument("--runs-dir", default=str(ROOT / "outputs" / "benchmarks"))
+    ap.add_argument(
+        "--render", action="store_true", help="only rebuild the table from <out>/highway_results.json"
+    )
     args = ap.parse_args(argv)
+    if args.render:
+        rows = json.loads((Path(args.out) / "highway_results.json").read_text())
+        (Path(args.out) / "highway_results.md").write_text(table(rows, args))
+        return
     per_seed = []
     for i, seed in enumerate(args.seeds):
         run = Path(args.runs_dir) / f"highway_{args.model}_s{seed}"
@@ -120,8 +127,9 @@ def table(rows: list[dict], args) -> str:
         "Held-out decisions (test episodes): action accuracy "
         + _ms([r["action_accuracy"] for r in rows])
         + ", NLL "
-        + _ms([r["nll"] for r in rows])
-        + " nats per decision.",
+        + _ms([r["nll"] for r in rows], "{:.1e}")
+        + " nats per decision (the expert's choice is a deterministic function of the lattice; the"
+        + " learned reward reproduces it with near certainty).",
         "",
         "Does the learned reward rank each feature as the environment's reward does? (Spearman's rho between",
         "feature and reward over the test lattices' nodes; learned: mean over seeds.)",
