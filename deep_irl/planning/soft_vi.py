@@ -271,7 +271,9 @@ def soft_value_iteration(
         if not bool(mdp.terminal.any()):
             raise ValueError("reach_goal needs terminal (goal) states in the MDP")
         if method == "partition":
-            raise ValueError("method='partition' does not apply with reach_goal (Z is 0 off the goals' reach)")
+            raise ValueError(
+                "method='partition' does not apply with reach_goal (Z is 0 off the goals' reach)"
+            )
         method = "log"
 
     if method != "log":
@@ -326,7 +328,13 @@ def _finite_log_plan(mdp, reward, horizon, gamma, step, compile, reach_goal=Fals
         v = torch.full_like(v, gk.NEG)  # no trajectory may still be running after step T - 1
     elif fused:
         v = v.masked_fill(~mdp.state_mask, gk.NEG)  # the fused kernel's convention
-    centred = [v]
+    # Without a graph to keep, write each step into one preallocated (T + 1, B, *state) tensor
+    # (a list + stack would hold two copies at the peak).
+    graph = torch.is_grad_enabled() and reward.requires_grad
+    centred: list[torch.Tensor] = [v]
+    centred_t = None if graph else v.new_empty((horizon + 1, *v.shape))
+    if centred_t is not None:
+        centred_t[horizon] = v
     offset = torch.zeros(horizon + 1, B, dtype=torch.float64, device=reward.device)
     bshape = (B, *([1] * len(mdp.state_shape)))
     for t in range(horizon - 1, -1, -1):
@@ -337,10 +345,18 @@ def _finite_log_plan(mdp, reward, horizon, gamma, step, compile, reach_goal=Fals
             c = torch.where(c > 0.5 * gk.NEG, c, torch.zeros_like(c))
         v = y - c.view(bshape)
         offset[t] = gamma * offset[t + 1] + c.to(torch.float64)
-        centred.append(v)
-    centred_t = torch.stack(centred[::-1], 0)
+        if centred_t is None:
+            centred.append(v)
+        else:
+            centred_t[t] = v
+    if centred_t is None:
+        centred_t = torch.stack(centred[::-1], 0)
     if fused:
-        centred_t = centred_t.masked_fill(~mdp.state_mask, 0.0)
+        centred_t = (
+            centred_t.masked_fill_(~mdp.state_mask, 0.0)
+            if not graph
+            else centred_t.masked_fill(~mdp.state_mask, 0.0)
+        )
     out = SoftPlan(
         mdp, reward, horizon, gamma, None, iterations=horizon, method="log", centred=centred_t, offset=offset
     )
