@@ -243,3 +243,27 @@ def test_warnings_are_not_raised_on_normal_use():
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         soft_value_iteration(mdp, torch.randn(1, 4, 4), gamma=0.9)
+
+
+@given(seeds, st.sampled_from([0.5, 0.9]), st.integers(1, 4))
+def test_linear_reward_value_is_theta_dot_feature_expectations(seed, gamma, k):
+    """Lesson, Problem 2: with R = theta . phi, J(pi; R) = theta . mu(pi) / (1 - gamma), where
+    mu(pi) = sum_s d_pi(s) phi(s) with d normalised by (1 - gamma); and (Problem 3) the gradient of
+    log Z with respect to theta is the model's feature expectation, by autograd."""
+    rng, mdp = _grid(seed, slip=0.2)
+    phi = torch.from_numpy(rng.normal(size=(1, k, 4, 4)))
+    theta = torch.from_numpy(rng.normal(size=k)).requires_grad_(True)
+    R = torch.einsum("c,bc...->b...", theta, phi)
+    start = _start(rng, mdp)
+    with torch.no_grad():
+        plan = soft_value_iteration(mdp, R.detach(), gamma=gamma, tol=1e-13)
+        d = (1 - gamma) * expected_visitation(mdp, plan, start, tol=1e-15)
+        mu = (phi * d.unsqueeze(1)).flatten(2).sum(-1)[0]
+        J = float((d * R.detach()).sum()) / (1 - gamma)
+    assert abs(J - float(theta.detach() @ mu) / (1 - gamma)) < 1e-9
+    from deep_irl.planning import maxent_loss
+
+    zero = torch.zeros_like(R)
+    logz = maxent_loss(mdp, R, zero, start, gamma=gamma, tol=1e-13)  # = log Z with no expert term
+    (g,) = torch.autograd.grad(logz, theta)
+    assert torch.allclose(g, mu / (1 - gamma), atol=1e-8)
