@@ -13,6 +13,7 @@ defaults:
   - hydra: default
   - _self_
   - experiment: navigation
+  - optional hparams_search: null
   - optional debug: null
 
 task_name: train

@@ -6,3 +6,11 @@ sweep:
   subdir: ${hydra.job.num}
 job:
   chdir: false
+# After every multirun (-m; any launcher or sweeper): summary.md and summary.json in the sweep dir,
+# one row per job with its overrides and metrics (deep_irl/training/sweeps.py, docs/sweeps.md).
+callbacks:
+  sweep_summary:
+    _target_: deep_irl.training.sweeps.SweepSummary
+    metric: null      # null: ${optimized_metric}; picks the best job
+    direction: null   # null: the Optuna sweeper's direction, else guessed from the metric's name
+    columns: null     # metric keys of the table; null: every val/* and test/* float metric

@@ -427,7 +427,13 @@ def main(cfg: DictConfig) -> float | None:
     """Entry point of ``deep-irl-train``; returns the metric a sweeper optimises."""
     metrics, _ = train(cfg)
     target = cfg.get("optimized_metric")
-    return None if not target else float(metrics.get(target, float("nan")))
+    if not target:
+        return None
+    value = float(metrics.get(target, float("nan")))
+    if not math.isfinite(value):
+        # Optuna rejects NaN and then fails the whole study; a raised error is one failed trial.
+        raise ValueError(f"optimized_metric {target!r} is {value} for this run (diverged, or not computed)")
+    return value
 
 
 if __name__ == "__main__":
