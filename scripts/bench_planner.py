@@ -135,26 +135,35 @@ def run_case(case: dict) -> dict:
     base = _rss_mb()
     _reset_peak()
     ft, gt = [], []
+    plan = D = None
     for _ in range(reps):
+        plan = D = None  # the previous repetition's plan must not count towards the peak
         t0 = time.perf_counter()
         plan, D = forward()
         ft.append(time.perf_counter() - t0)
+    method, iterations, mass = plan.method, plan.iterations, float(D[0].sum())
+    fallback = ""
+    if "fallback" in plan.extras:
+        failed, sub = plan.extras["fallback"]
+        kind = "float64 partition" if sub.method == "partition" else "log space"
+        fallback = f" ({failed.numel()}/{batch} maps out of float32 range: {kind})"
+    d0 = D[0].double().numpy().reshape(-1)
+    plan = D = None
     for _ in range(reps):
         t0 = time.perf_counter()
-        _, grad = forward_grad()
+        forward_grad()
         gt.append(time.perf_counter() - t0)
     out.update(
         forward_s=float(np.median(ft)),
         grad_s=float(np.median(gt)),
-        iterations=plan.iterations,
-        method=plan.method,
+        iterations=iterations,
+        method=method + fallback,
         peak_mb=_peak_mb() - base,
-        mass=float(D[0].sum()),
+        mass=mass,
     )
     if case.get("dense_out") and os.path.exists(case["dense_out"]):
         ref = np.load(case["dense_out"])
-        got = D[0].double().numpy().reshape(-1)
-        out["max_abs_diff_vs_dense"] = float(np.abs(got - ref)[passable[0].numpy().reshape(-1)].max())
+        out["max_abs_diff_vs_dense"] = float(np.abs(d0 - ref)[passable[0].numpy().reshape(-1)].max())
     return out
 
 
@@ -256,7 +265,7 @@ def main(argv: list[str] | None = None) -> dict:
                 row = json.loads(res.stdout.strip().splitlines()[-1])
                 if variant != "dense":
                     b, kind = bound_seconds(
-                        n, batch, "log" if row["method"] == "log" else "partition", limits
+                        n, batch, "log" if row["method"].startswith("log") else "partition", limits
                     )
                     row["bound_s"], row["bound_kind"] = b, kind
                     row["ratio_to_bound"] = row["forward_s"] / b

@@ -169,7 +169,8 @@ def test_partition_falls_back_when_float32_range_is_exceeded():
     start[0, 64, 64] = 1.0
     from deep_irl.planning import partition
 
-    assert partition.plan(mdp, R, T) is None  # the fast path refuses
+    plan, ok = partition.plan(mdp, R, T)
+    assert plan is None and not ok.any()  # the fast path refuses
     auto = soft_value_iteration(mdp, R, horizon=T, method="auto")
     log = soft_value_iteration(mdp, R, horizon=T, method="log")
     assert auto.method == "log"
@@ -267,3 +268,24 @@ def test_linear_reward_value_is_theta_dot_feature_expectations(seed, gamma, k):
     logz = maxent_loss(mdp, R, zero, start, gamma=gamma, tol=1e-13)  # = log Z with no expert term
     (g,) = torch.autograd.grad(logz, theta)
     assert torch.allclose(g, mu / (1 - gamma), atol=1e-8)
+
+
+def test_partition_replans_only_the_maps_out_of_range():
+    """One map in range and one not, in one batch: the first keeps the fast path, the second is
+    replanned in log space, and both equal a pure log-space plan."""
+    N, T = 96, 192
+    passable = torch.ones(2, N, N, dtype=torch.bool)
+    R = torch.full((2, N, N), -0.1)
+    R[1, 20:76, 20:76] = -5.0  # out of float32 range (as above)
+    mdp = GridMDP(passable, 8)
+    start = torch.zeros(2, N, N)
+    start[:, N // 2, N // 2] = 1.0
+    start[0, 3, 3] = 0.5
+    fast = soft_value_iteration(mdp, R, horizon=T)
+    assert fast.method == "partition" and fast.extras["fallback"][0].tolist() == [1]
+    log = soft_value_iteration(mdp, R, horizon=T, method="log")
+    assert torch.allclose(fast.values, log.values, rtol=1e-5, atol=1e-3)
+    for per_action in (False, True):
+        a = expected_visitation(mdp, fast, start, per_action=per_action)
+        b = expected_visitation(mdp, log, start, per_action=per_action)
+        assert torch.isfinite(a).all() and torch.allclose(a, b, atol=1e-4)

@@ -152,7 +152,7 @@ def log_visit_step(d, v_t, v_next, reward, live, state_mask, moves, log_corner_r
 
 # ---------------------------------------------------------------------- partition steps
 def z_value_step(z_next, w_live, goal_term, state_mask, moves, corner, stay):
-    """One normalised backward step: Z_t / m_t, the per-map divisor m_t, and the smallest Z_t on a state.
+    """One normalised backward step: Z_t / m_t, the per-map divisor m_t, and each map's smallest Z_t on a state.
 
     Y_t = w * S_t on live cells plus ``goal_term`` (the terminal cells' exp(r(g)) in this step's
     units, or None); m_t is the per-map maximum of Y_t.
@@ -163,7 +163,7 @@ def z_value_step(z_next, w_live, goal_term, state_mask, moves, corner, stay):
     m = y.reshape(y.shape[0], -1).amax(1)
     m = torch.where(m > 0, m, torch.ones_like(m))
     z = y / m.view(-1, 1, 1)
-    return z, m, z.masked_fill(~state_mask, 1.0).amin()
+    return z, m, z.masked_fill(~state_mask, 1.0).reshape(z.shape[0], -1).amin(1)
 
 
 def z_visit_step(d, z_t, z_next, w_live, scale, moves, corner_rev, stay):

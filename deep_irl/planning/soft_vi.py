@@ -283,10 +283,27 @@ def soft_value_iteration(
         if method == "partition" and not ok:
             raise ValueError(f"method='partition' does not apply here: {why}")
         if ok and not (torch.is_grad_enabled() and reward.requires_grad):
-            plan = partition.plan(mdp, reward, horizon, compile=compile)
+            plan, in_range = partition.plan(mdp, reward, horizon, compile=compile)
             if plan is not None:
+                if not bool(in_range.all()):
+                    # Maps out of float range are replanned alone: in float64 partition form when
+                    # that covers them (range e^-700 instead of e^-70), else in log space.
+                    failed = (~in_range).nonzero().squeeze(1)
+                    sub_mdp = mdp.select(failed)
+                    sub = None
+                    if reward.dtype == torch.float32:
+                        sub, sub_ok = partition.plan(
+                            sub_mdp, reward[failed].double(), horizon, compile=compile
+                        )
+                        if sub is not None and not bool(sub_ok.all()):
+                            sub = None
+                    if sub is None:
+                        sub = soft_value_iteration(
+                            sub_mdp, reward[failed], horizon=horizon, method="log", compile=compile
+                        )
+                    _attach_fallback(plan, failed, sub)
                 return plan
-            # Out of float range somewhere: the log-space recursion below is always right.
+            # No map in range: the log-space recursion below is always right.
 
     step = _backup_fn(mdp, reward, gamma, compile)
     if horizon is not None:
@@ -311,6 +328,20 @@ def soft_value_iteration(
             stacklevel=2,
         )
     return SoftPlan(mdp, reward, None, gamma, v, iterations=it, residual=residual, converged=converged)
+
+
+def _attach_fallback(plan: SoftPlan, failed: torch.Tensor, sub: SoftPlan) -> None:
+    """Make ``plan`` report ``sub``'s values (and visitations) for the maps ``failed``."""
+    plan.extras["fallback"] = (failed, sub)
+    step_values = plan._step_values
+
+    def merged(t: int) -> torch.Tensor:
+        v = step_values(t)
+        v[failed] = sub.state_values(t).to(v.dtype)
+        return v
+
+    plan._step_values = merged
+    plan.method = "partition"  # visitation() dispatches on it and merges the fallback maps
 
 
 def _finite_log_plan(mdp, reward, horizon, gamma, step, compile, reach_goal=False) -> SoftPlan:
