@@ -2,8 +2,10 @@
 baseline in the style of existing tabular MaxEnt code, on N x N 8-connected maps.
 
 For every case (N, batch B, horizon T = 2N, variant) it reports the median time of the forward
-pass (values + expected visitations) and of forward + MaxEnt gradient, the peak memory (each
-case runs in a fresh subprocess; peak RSS above the process's baseline), the planner's
+pass (values + expected visitations) and of forward + MaxEnt gradient, the peak memory (one
+forward and one forward + gradient, each in a fresh subprocess without warm-up, with glibc's
+mmap threshold fixed so that freed tensors leave the resident set; peak RSS above the process's
+baseline; eager variants), the planner's
 iterations and the method it used, the speed-up over the dense baseline (measured in the same
 run where it fits), the growth exponent in N, and the distance to this machine's limit: exp
 throughput and memory bandwidth are measured in the same run, a lower bound on the time of each
@@ -125,6 +127,14 @@ def run_case(case: dict) -> dict:
         loss.backward()
         return details["plan"], r.grad
 
+    if case.get("mode") == "memory":
+        # One call in a fresh process, no warm-up; MALLOC_MMAP_THRESHOLD_ (set by the parent) makes
+        # freed tensors go back to the OS, so resident memory tracks live tensors.
+        base = _rss_mb()
+        _reset_peak()
+        (forward if case["call"] == "forward" else forward_grad)()
+        return {**out, "peak_mb": _peak_mb() - base}
+
     if compile_:  # warm-up (compilation) measured separately
         t0 = time.perf_counter()
         forward()
@@ -132,12 +142,10 @@ def run_case(case: dict) -> dict:
         out["compile_warmup_s"] = time.perf_counter() - t0
     else:
         forward()
-    base = _rss_mb()
-    _reset_peak()
     ft, gt = [], []
     plan = D = None
     for _ in range(reps):
-        plan = D = None  # the previous repetition's plan must not count towards the peak
+        plan = D = None
         t0 = time.perf_counter()
         plan, D = forward()
         ft.append(time.perf_counter() - t0)
@@ -158,13 +166,26 @@ def run_case(case: dict) -> dict:
         grad_s=float(np.median(gt)),
         iterations=iterations,
         method=method + fallback,
-        peak_mb=_peak_mb() - base,
         mass=mass,
     )
     if case.get("dense_out") and os.path.exists(case["dense_out"]):
         ref = np.load(case["dense_out"])
         out["max_abs_diff_vs_dense"] = float(np.abs(d0 - ref)[passable[0].numpy().reshape(-1)].max())
     return out
+
+
+def _memory_run(case: dict) -> float:
+    env = {**os.environ, "MALLOC_MMAP_THRESHOLD_": "65536"}
+    res = subprocess.run(
+        [sys.executable, os.path.abspath(__file__), "--worker", json.dumps(case)],
+        capture_output=True,
+        text=True,
+        cwd=os.path.dirname(HERE),
+        env=env,
+    )
+    if res.returncode != 0:
+        raise RuntimeError(res.stderr[-2000:])
+    return float(json.loads(res.stdout.strip().splitlines()[-1])["peak_mb"])
 
 
 def machine_limits() -> dict:
@@ -263,6 +284,13 @@ def main(argv: list[str] | None = None) -> dict:
                     print(f"case {case} failed:\n{res.stderr[-2000:]}")
                     continue
                 row = json.loads(res.stdout.strip().splitlines()[-1])
+                if variant != "dense" and not variant.endswith("compile"):
+                    row["peak_mb"] = max(
+                        _memory_run({**case, "mode": "memory", "call": call})
+                        for call in ("forward", "forward_grad")
+                    )
+                elif variant != "dense":
+                    row["peak_mb"] = float("nan")  # measured on the eager variants
                 if variant != "dense":
                     b, kind = bound_seconds(
                         n, batch, "log" if row["method"].startswith("log") else "partition", limits

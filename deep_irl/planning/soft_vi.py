@@ -287,11 +287,12 @@ def soft_value_iteration(
             if plan is not None:
                 if not bool(in_range.all()):
                     # Maps out of float range are replanned alone: in float64 partition form when
-                    # that covers them (range e^-700 instead of e^-70), else in log space.
+                    # that covers them (range e^-700 instead of e^-70) and they are few (it stores
+                    # twice the bytes per map), else in log space.
                     failed = (~in_range).nonzero().squeeze(1)
                     sub_mdp = mdp.select(failed)
                     sub = None
-                    if reward.dtype == torch.float32:
+                    if reward.dtype == torch.float32 and 4 * failed.numel() <= mdp.batch_size:
                         sub, sub_ok = partition.plan(
                             sub_mdp, reward[failed].double(), horizon, compile=compile
                         )
