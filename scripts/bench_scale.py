@@ -152,16 +152,6 @@ def memory_case(n: int, batch: int) -> dict:
     }
 
 
-def cpu_bandwidth() -> float:
-    a = torch.empty(2**27)
-    b = torch.ones(2**27)
-    a.copy_(b)
-    t0 = time.perf_counter()
-    for _ in range(5):
-        a.copy_(b)
-    return 5 * 2 * a.numel() * 4 / (time.perf_counter() - t0)
-
-
 def main(argv: list[str] | None = None) -> dict:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--n", type=int, default=64, help="map size for the throughput figures")
@@ -191,7 +181,9 @@ def main(argv: list[str] | None = None) -> dict:
             f"  N={m:4d}: peak {r['peak_mb']:8.1f} MB, {r['peak_mb_per_map']:7.1f} MB per map, {r['seconds_per_step']:.3f} s/step",
             flush=True,
         )
-    bw = cpu_bandwidth()
+    from bench_planner import machine_limits  # the same copy-bandwidth measurement as the planner benchmark
+
+    bw = machine_limits()["bandwidth_Bps"]
     best = min(rows, key=lambda r: r["seconds_per_step"])
     per_map_cpu = best["seconds_per_step"] / batch
     bytes_per_map = 4 * (2 * n) * n * n * 4  # 4 passes over T value maps of N^2 float32

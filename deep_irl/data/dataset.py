@@ -382,8 +382,7 @@ class GridDataset:
         if self.map_group is not None:
             arrays["map_group"] = self.map_group
         if self.actions is not None:
-            arrays["action_offsets"] = np.cumsum([0] + [len(a) for a in self.actions]).astype(np.int64)
-            arrays["actions"] = np.concatenate([np.asarray(a, dtype=np.int64) for a in self.actions])
+            arrays["action_offsets"], arrays["actions"] = _pack(self.actions)
         assert arrays["features"].shape[0] == n
         atomic_savez(path, arrays)
 
@@ -414,13 +413,10 @@ class GridDataset:
             )
         if pas.dtype != bool:
             raise DatasetError(f"{name}: passable has dtype {pas.dtype}, expected bool. Re-create the file.")
-        offsets = z["traj_offsets"]
-        cells = z["traj_cells"]
-        trajs = [cells[offsets[j] : offsets[j + 1]] for j in range(len(offsets) - 1)]
+        trajs = _unpack(z["traj_offsets"], z["traj_cells"])
         actions = None
         if "actions" in z:
-            ao = z["action_offsets"]
-            actions = [z["actions"][ao[j] : ao[j + 1]] for j in range(len(ao) - 1)]
+            actions = _unpack(z["action_offsets"], z["actions"])
         return cls(
             features=[crop(feats[i], i) for i in range(n)],
             passable=[crop(pas[i], i) for i in range(n)],
@@ -651,8 +647,7 @@ class LatticeDataset:
             "meta_json": np.array(_json_dumps(self.meta)),
         }
         if self.actions is not None:
-            arrays["action_offsets"] = np.cumsum([0] + [len(a) for a in self.actions]).astype(np.int64)
-            arrays["actions"] = np.concatenate([np.asarray(a, dtype=np.int64) for a in self.actions])
+            arrays["action_offsets"], arrays["actions"] = _pack(self.actions)
         if self.true_reward is not None:
             arrays["true_reward"] = self.true_reward.astype(np.float32)
         if self.action_names is not None:
@@ -682,12 +677,10 @@ class LatticeDataset:
                 "traj_nodes",
             ],
         )
-        off = z["traj_offsets"]
-        trajs = [z["traj_nodes"][off[j] : off[j + 1]] for j in range(len(off) - 1)]
+        trajs = _unpack(z["traj_offsets"], z["traj_nodes"])
         actions = None
         if "actions" in z:
-            ao = z["action_offsets"]
-            actions = [z["actions"][ao[j] : ao[j + 1]] for j in range(len(ao) - 1)]
+            actions = _unpack(z["action_offsets"], z["actions"])
         return cls(
             node_features=z["node_features"],
             next_state=z["next_state"],
@@ -755,6 +748,16 @@ def split_indices(n: int, fractions: Sequence[float], seed: int) -> list[list[in
 
 
 # ---------------------------------------------------------------------- helpers
+def _pack(seqs: Sequence[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    """Variable-length int sequences as (offsets (n + 1,), concatenation)."""
+    offsets = np.cumsum([0] + [len(q) for q in seqs]).astype(np.int64)
+    return offsets, np.concatenate([np.asarray(q, dtype=np.int64) for q in seqs])
+
+
+def _unpack(offsets: np.ndarray, flat: np.ndarray) -> list[np.ndarray]:
+    return [flat[offsets[j] : offsets[j + 1]] for j in range(len(offsets) - 1)]
+
+
 def atomic_savez(path: str | os.PathLike, arrays: dict) -> None:
     """np.savez_compressed to a temporary file in the same folder, then an atomic rename."""
     path = os.fspath(path)
