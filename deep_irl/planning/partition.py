@@ -144,6 +144,7 @@ def plan(
     norm = reward.new_ones((horizon + 1, B))  # the per-map divisor m_t applied at step t
     comp_norm = reward.new_ones((horizon + 1, n_comp)) if multi else None
     comp_steps: set[int] = set()  # steps at which the pockets were rescaled
+    alive = torch.ones(B, dtype=torch.bool, device=mask.device)  # maps still in range so far
     smallest = []  # per step and map, the smallest Z on a passable cell (checked once at the end)
     w_goal = w.masked_fill(~mdp.terminal, 0.0) if has_goals else None
     for t in range(horizon - 1, -1, -1):
@@ -183,6 +184,9 @@ def plan(
                 low = y.masked_fill(~mask, 1.0).reshape(B, -1).amin(1)
         zhat[t] = y
         smallest.append(low)
+        alive &= low >= tiny
+        if t % 16 == 0 and not bool(alive.any()):
+            return None, alive  # every map is out of range already: stop early
 
     # NaN compares False with everything, so test "all finite and >= tiny" positively, per map.
     ok = (torch.stack(smallest) >= tiny).all(0) & torch.isfinite(logscale).all(0)
