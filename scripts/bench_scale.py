@@ -109,6 +109,7 @@ def _ddp_worker(rank: int, world: int, n: int, batch: int, steps: int, init: str
     if rank == 0:
         with open(out, "w") as f:
             json.dump({"seconds_per_step": max(ts)}, f)
+    dist.barrier()  # no rank tears gloo down while another still talks to it
     dist.destroy_process_group()
 
 
@@ -134,12 +135,12 @@ def memory_case(n: int, batch: int) -> dict:
         "peak=[int(l.split()[1]) for l in open('/proc/self/status') if l.startswith('VmHWM')][0];"
         "print(json.dumps({'peak_mb': (peak-base)/1024, 'seconds_per_step': t}))"
     )
-    res = subprocess.run(
-        [sys.executable, "-c", code],
-        capture_output=True,
-        text=True,
-        env={**os.environ, "OMP_NUM_THREADS": "1"},
-    )
+    env = {
+        **os.environ,
+        "OMP_NUM_THREADS": "1",
+        "MALLOC_MMAP_THRESHOLD_": "65536",
+    }  # freed tensors leave the RSS
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env)
     if res.returncode != 0:
         raise RuntimeError(res.stderr[-2000:])
     out = json.loads(res.stdout.strip().splitlines()[-1])
