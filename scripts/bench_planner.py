@@ -36,13 +36,15 @@ import torch
 HERE = os.path.dirname(os.path.abspath(__file__))
 
 
-def make_maps(n: int, batch: int, seed: int = 0) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+def make_maps(
+    n: int, batch: int, seed: int = 0, obstacle_share: float = 0.08
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """passable (B, N, N), reward (B, N, N) float32 and a start distribution (B, N, N)."""
     rng = np.random.default_rng(seed)
     passable = np.ones((batch, n, n), dtype=bool)
     for b in range(batch):
         covered = 0
-        while covered < 0.08 * n * n:
+        while covered < obstacle_share * n * n:
             h, w = rng.integers(1, max(2, n // 8) + 1, size=2)
             r, c = rng.integers(0, n - h + 1), rng.integers(0, n - w + 1)
             passable[b, r : r + h, c : c + w] = False
@@ -80,7 +82,7 @@ def run_case(case: dict) -> dict:
 
     n, batch, reps = case["n"], case["batch"], case["reps"]
     horizon = 2 * n
-    passable, reward, start = make_maps(n, batch)
+    passable, reward, start = make_maps(n, batch, obstacle_share=case.get("obstacle_share", 0.08))
     out = {**case, "horizon": horizon}
     if case["variant"] == "dense":
         from deep_irl.testing.dense import dense_grid, mce_dense_baseline
@@ -242,6 +244,7 @@ def main(argv: list[str] | None = None) -> dict:
     ap.add_argument("--variants", nargs="*", default=["auto", "log", "auto-compile"])
     ap.add_argument("--dense-max-n", type=int, default=64, help="largest N for the dense baseline")
     ap.add_argument("--reps", type=int, default=3)
+    ap.add_argument("--obstacle-share", type=float, default=0.08, help="share of cells under obstacles")
     ap.add_argument("--json", default=None, help="write the results here")
     ap.add_argument("--worker", default=None, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
@@ -273,6 +276,7 @@ def main(argv: list[str] | None = None) -> dict:
                     "variant": variant,
                     "reps": reps,
                     "dense_out": dense_out if batch == 1 else None,
+                    "obstacle_share": args.obstacle_share,
                 }
                 res = subprocess.run(
                     [sys.executable, os.path.abspath(__file__), "--worker", json.dumps(case)],
