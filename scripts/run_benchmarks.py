@@ -41,19 +41,32 @@ def runs(only: list[str], seeds: list[int]) -> list[dict]:
         for demos in DEMOS:
             for model in WORLD_MODELS:
                 for seed in seeds:
-                    ov = [f"experiment={world}", f"data.demos_per_map={demos}", f"seed={seed}",
-                          f"data.split_seed={seed}"]
+                    ov = [
+                        f"experiment={world}",
+                        f"data.demos_per_map={demos}",
+                        f"seed={seed}",
+                        f"data.split_seed={seed}",
+                    ]
                     if model == "apprenticeship":
                         ov += ["model=linear", "trainer.algorithm=apprenticeship"]
                     else:
                         ov += [f"model={model}"]
-                    out.append({"world": world, "demos": demos, "model": model, "seed": seed, "overrides": ov})
+                    out.append(
+                        {"world": world, "demos": demos, "model": model, "seed": seed, "overrides": ov}
+                    )
     if not only or "navigation" in only:
         for model in NAV_MODELS:
             for seed in seeds:
-                ov = ["experiment=navigation", f"model={model}", "model.output=negative", f"seed={seed}",
-                      f"data.split_seed={seed}"]
-                out.append({"world": "navigation", "demos": None, "model": model, "seed": seed, "overrides": ov})
+                ov = [
+                    "experiment=navigation",
+                    f"model={model}",
+                    "model.output=negative",
+                    f"seed={seed}",
+                    f"data.split_seed={seed}",
+                ]
+                out.append(
+                    {"world": "navigation", "demos": None, "model": model, "seed": seed, "overrides": ov}
+                )
     return out
 
 
@@ -62,16 +75,30 @@ def run_one(spec: dict, base: Path) -> dict:
     run_dir = base / name
     done = run_dir / "metrics.json"
     if not done.exists():
-        cmd = [sys.executable, "-m", "deep_irl.training.train", *spec["overrides"], f"paths.run_dir={run_dir}",
-               "trainer.threads=1", "logger.enabled=false", "trainer.eval_every=0", "trainer.image_every=0"]
+        cmd = [
+            sys.executable,
+            "-m",
+            "deep_irl.training.train",
+            *spec["overrides"],
+            f"paths.run_dir={run_dir}",
+            "trainer.threads=1",
+            "logger.enabled=false",
+            "trainer.eval_every=0",
+            "trainer.image_every=0",
+        ]
         t0 = time.perf_counter()
-        res = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT,
-                             env={**os.environ, "OMP_NUM_THREADS": "1"})
+        res = subprocess.run(
+            cmd, capture_output=True, text=True, cwd=ROOT, env={**os.environ, "OMP_NUM_THREADS": "1"}
+        )
         if res.returncode != 0:
             raise RuntimeError(f"{name} failed:\n{res.stderr[-3000:]}")
         print(f"  {name}: {time.perf_counter() - t0:.0f} s", flush=True)
     metrics = json.loads(done.read_text())["metrics"]
-    return {**{k: v for k, v in spec.items() if k != "overrides"}, "run_dir": str(run_dir), "metrics": metrics}
+    return {
+        **{k: v for k, v in spec.items() if k != "overrides"},
+        "run_dir": str(run_dir),
+        "metrics": metrics,
+    }
 
 
 def _ms(values: list[float], fmt: str = "{:.3f}") -> str:
@@ -80,28 +107,47 @@ def _ms(values: list[float], fmt: str = "{:.3f}") -> str:
 
 
 def tables(results: list[dict], seeds: list[int], command: str) -> str:
-    lines = ["# Results", "", f"Made by `{command}` (each cell: mean ± std over seeds {seeds}; every seed",
-             "trains with another seed on another map split). Held-out = the test maps of each split.", ""]
+    lines = [
+        "# Results",
+        "",
+        f"Made by `{command}` (each cell: mean ± std over seeds {seeds}; every seed",
+        "trains with another seed on another map split). Held-out = the test maps of each split.",
+        "",
+    ]
     for world in ("objectworld", "binaryworld"):
         rows = [r for r in results if r["world"] == world]
         if not rows:
             continue
-        lines += [f"## {world}: held-out EVD (lower is better)", "",
-                  "| demos / map | " + " | ".join(WORLD_MODELS) + " |", "|---" * (len(WORLD_MODELS) + 1) + "|"]
+        lines += [
+            f"## {world}: held-out EVD (lower is better)",
+            "",
+            "| demos / map | " + " | ".join(WORLD_MODELS) + " |",
+            "|---" * (len(WORLD_MODELS) + 1) + "|",
+        ]
         for d in DEMOS:
             cells = []
             for m in WORLD_MODELS:
                 vals = [r["metrics"]["test/evd"] for r in rows if r["demos"] == d and r["model"] == m]
                 cells.append(_ms(vals) if vals else "")
             lines.append(f"| {d} | " + " | ".join(cells) + " |")
-        lines += ["", "Held-out demonstration NLL (nats per demonstration) at 128 demonstrations: " + ", ".join(
-            f"{m} {_ms([r['metrics']['test/nll'] for r in rows if r['demos'] == 128 and r['model'] == m], '{:.2f}')}"
-            for m in WORLD_MODELS if any(r["demos"] == 128 and r["model"] == m for r in rows)), ""]
+        lines += [
+            "",
+            "Held-out demonstration NLL (nats per demonstration) at 128 demonstrations: "
+            + ", ".join(
+                f"{m} {_ms([r['metrics']['test/nll'] for r in rows if r['demos'] == 128 and r['model'] == m], '{:.2f}')}"
+                for m in WORLD_MODELS
+                if any(r["demos"] == 128 and r["model"] == m for r in rows)
+            ),
+            "",
+        ]
     nav = [r for r in results if r["world"] == "navigation"]
     if nav:
-        lines += ["## navigation: held-out planned paths", "",
-                  "| model | success rate | MHD (cells) | MHD (m) | reach rate | true-cost excess | NLL |",
-                  "|---|---|---|---|---|---|---|"]
+        lines += [
+            "## navigation: held-out planned paths",
+            "",
+            "| model | success rate | MHD (cells) | MHD (m) | reach rate | true-cost excess | NLL |",
+            "|---|---|---|---|---|---|---|",
+        ]
         for m in NAV_MODELS:
             rs = [r["metrics"] for r in nav if r["model"] == m]
             if rs:
@@ -109,11 +155,15 @@ def tables(results: list[dict], seeds: list[int], command: str) -> str:
                     f"| {m} | {_ms([x['test/success_rate'] for x in rs])} | {_ms([x['test/mhd_cells'] for x in rs])} | "
                     f"{_ms([x['test/mhd_m'] for x in rs])} | {_ms([x['test/reach_rate'] for x in rs])} | "
                     f"{_ms([x.get('test/true_cost_excess', float('nan')) for x in rs])} | "
-                    f"{_ms([x['test/nll'] for x in rs], '{:.2f}')} |")
+                    f"{_ms([x['test/nll'] for x in rs], '{:.2f}')} |"
+                )
         lines.append("")
     secs = [r["metrics"]["train_seconds"] for r in results]
-    lines += [f"Training time per run: median {np.median(secs):.0f} s, max {np.max(secs):.0f} s "
-              "(one thread each, this 2-core machine).", ""]
+    lines += [
+        f"Training time per run: median {np.median(secs):.0f} s, max {np.max(secs):.0f} s "
+        "(one thread each, this 2-core machine).",
+        "",
+    ]
     return "\n".join(lines)
 
 
@@ -130,8 +180,11 @@ def main(argv: list[str] | None = None) -> None:
     base = Path(args.runs_dir)
     with ThreadPoolExecutor(max_workers=args.jobs) as pool:
         results = list(pool.map(lambda s: run_one(s, base), specs))
-    command = "python scripts/run_benchmarks.py" + (f" --only {' '.join(args.only)}" if args.only else "") + (
-        f" --seeds {' '.join(map(str, args.seeds))}" if args.seeds != [0, 1, 2] else "")
+    command = (
+        "python scripts/run_benchmarks.py"
+        + (f" --only {' '.join(args.only)}" if args.only else "")
+        + (f" --seeds {' '.join(map(str, args.seeds))}" if args.seeds != [0, 1, 2] else "")
+    )
     md = tables(results, args.seeds, command)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)

@@ -236,7 +236,7 @@ class Lattice:
 def ttc_grid(env: Any, quantization: float, horizon_s: float = DEFAULT_HORIZON_S) -> np.ndarray:
     """highway-env's ``compute_ttc_grid`` (V, L, T).
 
-    highway-env indexes the grid with the other vehicle's lane id unchecked (a TODO there); on
+    highway-env indexes the grid with the other vehicle's lane id without a bounds check; on
     roads where that overflows (IndexError), the same computation is repeated here with such
     vehicles skipped.
     """
