@@ -56,7 +56,7 @@ def make_problem(n: int, batch: int, seed: int = 0):
     passable[:, 0, n - 1] = True
     feats = torch.from_numpy(rng.random((batch, 4, n, n)).astype(np.float32))
     mdp = GridMDP(torch.from_numpy(passable), 8, goals=torch.from_numpy(goals))
-    path = [c * 1 for c in range(n)]  # along the top row: (0, 0) .. (0, n-1)
+    path = list(range(n))  # flat indices along the top row: (0, 0) .. (0, n-1)
     demos = Trajectories.from_lists([path] * batch, batch=list(range(batch)))
     return mdp, feats, demos
 

@@ -342,7 +342,6 @@ def _attach_fallback(plan: SoftPlan, failed: torch.Tensor, sub: SoftPlan) -> Non
         return v
 
     plan._step_values = merged
-    plan.method = "partition"  # visitation() dispatches on it and merges the fallback maps
 
 
 def _finite_log_plan(mdp, reward, horizon, gamma, step, compile, reach_goal=False) -> SoftPlan:
