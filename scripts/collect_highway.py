@@ -7,10 +7,10 @@ planned on (next_state, available, terminal), its node features, the env's latti
 step). Crashed episodes are dropped by default (``keep_crashed: true`` keeps them, flagged in
 ``extras["crashed"]``).
 
-Run (writes data/highway.npz and a summary into the Hydra output folder):
+Run from the checkout (writes deep_irl/datasets/highway.npz and a summary into the Hydra output folder):
 
     OMP_NUM_THREADS=1 python scripts/collect_highway.py
-    OMP_NUM_THREADS=1 python scripts/collect_highway.py episodes=40 seed=1 output=data/highway_big.npz
+    OMP_NUM_THREADS=1 python scripts/collect_highway.py episodes=40 seed=1 output=highway_big.npz
 """
 
 from __future__ import annotations
@@ -85,6 +85,13 @@ def collect(
                 row["crashed"] = crashed
             lattices.extend(ep_lat)
             rows.extend(ep_rows)
+            if (k + 1) % max(1, episodes // 10) == 0 or k + 1 == episodes:
+                el = time.perf_counter() - t0
+                print(
+                    f"  episode {k + 1}/{episodes}: {len(rows)} decisions kept, "
+                    f"{len(summary['crashed_episodes'])} crashed, {el:.0f} s (eta {el / (k + 1) * (episodes - k - 1):.0f} s)",
+                    flush=True,
+                )
     finally:
         env.close()
     if not lattices:
@@ -170,7 +177,7 @@ def settings_from_cfg(cfg: DictConfig) -> HighwaySettings:
     )
 
 
-@hydra.main(version_base="1.3", config_path="../conf", config_name="collect_highway")
+@hydra.main(version_base="1.3", config_path="../deep_irl/conf", config_name="collect_highway")
 def main(cfg: DictConfig) -> None:
     """Collect, save to ``cfg.output`` (relative to where the command ran), write a summary."""
     out_dir = HydraConfig.get().runtime.output_dir

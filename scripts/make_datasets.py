@@ -1,7 +1,7 @@
 """Generate the benchmark datasets: ObjectWorld, BinaryWorld and the navigation maps (docs/worlds.md).
 
-Run: ``python scripts/make_datasets.py`` (writes data/objectworld.npz, data/binaryworld.npz and
-data/navigation.npz; the same ``--seed`` gives the same files' arrays).
+Run: ``python scripts/make_datasets.py`` (writes deep_irl/datasets/objectworld.npz, binaryworld.npz and
+navigation.npz; the same ``--seed`` gives the same files' arrays).
 """
 
 from __future__ import annotations
@@ -21,7 +21,11 @@ WORLDS = ("objectworld", "binaryworld", "navigation")
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     """The command line (defaults: the shipped datasets)."""
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--out", default="data", help="output folder (default: data)")
+    p.add_argument(
+        "--out",
+        default="deep_irl/datasets",
+        help="output folder (default: deep_irl/datasets, the shipped files)",
+    )
     p.add_argument("--seed", type=int, default=0, help="seed of every world (default: 0)")
     p.add_argument("--only", choices=WORLDS, nargs="+", default=list(WORLDS), help="worlds to generate")
     g = p.add_argument_group("ObjectWorld / BinaryWorld")

@@ -78,9 +78,9 @@ def run_one(spec: dict, base: Path) -> dict:
         cmd = [
             sys.executable,
             "-m",
-            "deep_irl.training.train",
+            "deep_irl.app.train",
             *spec["overrides"],
-            f"paths.run_dir={run_dir}",
+            f"hydra.run.dir={run_dir}",
             "trainer.threads=1",
             "logger.enabled=false",
             "trainer.eval_every=0",

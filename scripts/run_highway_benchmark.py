@@ -58,26 +58,25 @@ def main(argv: list[str] | None = None) -> None:
         if not (run / "metrics.json").exists():
             sh(
                 [
-                    "deep_irl.training.train",
+                    "deep_irl.app.train",
                     "experiment=highway_lattice",
                     f"model={args.model}",
                     f"seed={seed}",
                     f"data.split_seed={seed}",
-                    f"paths.run_dir={run}",
+                    f"hydra.run.dir={run}",
                     "trainer.threads=1",
                 ]
             )
         baselines = "[expert,idle,random]" if i == 0 else "[]"
         sh(
             [
-                "deep_irl.eval.cli",
+                "deep_irl.app.evaluate",
                 f"ckpt={run}",
                 "split=test",
                 f"driving.episodes={args.episodes}",
                 f"driving.seed={args.eval_seed}",
                 f"driving.baselines={baselines}",
                 f"driving.record={i == 0}",
-                f"hydra.run.dir={run}/eval_hydra",
             ]
         )
         per_seed.append(json.loads((run / "eval_test.json").read_text()))

@@ -95,11 +95,12 @@ def test_pgm_yaml_pair_read_by_independent_reader(tmp_path):
     with Image.open(tmp_path / "cm.pgm") as im:
         assert im.mode == "L" and im.size == (4, 3)  # (width, height)
         pixels = np.asarray(im).astype(int)
-    # occupancy values the cost encodes: rint(99 * cost / cost_max), 100 where impassable
+    # occupancy values the cost encodes: rint(98 * cost / cost_max), 100 where impassable (99 is Nav2's inscribed)
     finite = np.isfinite(cost)
     expected = np.full(cost.shape, 100)
-    expected[finite] = np.rint(99 * cost[finite] / 4.0)
-    assert expected.tolist() == [[0, 12, 25, 50], [100, 74, 0, 5], [99, 100, 0, 37]]
+    expected[finite] = np.rint(98 * cost[finite] / 4.0)
+    assert expected.tolist() == [[0, 12, 24, 49], [100, 74, 0, 5], [98, 100, 0, 37]]
+    assert not np.any(expected == 99)  # Nav2 reads 99 as inscribed (253)
     # pixel formula from the YAML comment, and Nav2's scale rule gives the values back
     f, o = doc["free_thresh"], doc["occupied_thresh"]
     want_px = np.where(expected == 100, 0, 255 - np.floor(255 * (f + expected / 100 * (o - f)) + 0.5))
@@ -132,7 +133,7 @@ def test_load_costmap_variants(tmp_path):
     decoded = load_costmap(tmp_path / "cm.yaml", prefer_npy=False)
     finite = np.isfinite(cost)
     assert np.array_equal(np.isfinite(decoded.cost), finite)
-    assert np.max(np.abs(decoded.cost[finite] - cost[finite])) <= 0.5 * 4.0 / 99 + 1e-9
+    assert np.max(np.abs(decoded.cost[finite] - cost[finite])) <= 0.5 * 4.0 / 98 + 1e-9
     bare = load_costmap(tmp_path / "cm.npy")  # georeferenced by cm.yaml beside it
     assert bare.resolution == 0.1 and bare.origin == (1.0, 2.0)
     np.save(tmp_path / "alone.npy", np.ones((2, 3), dtype=np.float32))

@@ -8,8 +8,6 @@ import sys
 import torch
 from safetensors.torch import load_file
 
-from deep_irl.training.train import PROJECT_ROOT
-
 COMMON = [
     "experiment=objectworld",
     "debug=fast",
@@ -29,12 +27,11 @@ def _run(args, run_dir, tmp_path, nproc=None):
     if nproc:
         launcher += ["torch.distributed.run", "--standalone", f"--nproc_per_node={nproc}", "-m"]
     cmd = launcher + [
-        "deep_irl.training.train",
+        "deep_irl.app.train",
         *args,
-        f"paths.run_dir={run_dir}",
-        f"hydra.run.dir={run_dir}",
+        f"hydra.run.dir={run_dir}",  # one run directory, given once
     ]
-    res = subprocess.run(cmd, capture_output=True, text=True, cwd=PROJECT_ROOT, env=env, timeout=600)
+    res = subprocess.run(cmd, capture_output=True, text=True, cwd=tmp_path, env=env, timeout=600)
     assert res.returncode == 0, res.stderr[-4000:]
     return res
 
@@ -63,9 +60,8 @@ def test_distributed_needs_an_explicit_run_dir(tmp_path):
         "--standalone",
         "--nproc_per_node=2",
         "-m",
-        "deep_irl.training.train",
+        "deep_irl.app.train",
         *COMMON,
-        f"paths.output_dir={tmp_path}",
     ]
-    res = subprocess.run(cmd, capture_output=True, text=True, cwd=PROJECT_ROOT, env=env, timeout=600)
-    assert res.returncode != 0 and "pass paths.run_dir" in res.stderr
+    res = subprocess.run(cmd, capture_output=True, text=True, cwd=tmp_path, env=env, timeout=600)
+    assert res.returncode != 0 and "pass hydra.run.dir" in res.stdout + res.stderr

@@ -10,19 +10,23 @@ import onnx
 import pytest
 import torch
 from safetensors import safe_open
-from test_training import make_cfg
+from test_training import make_cfg, train
 
 from deep_irl import load_reward_model
-from deep_irl.eval.cli import load_trained
+from deep_irl.app.common import load_trained, resolve_path
+from deep_irl.app.export import export_run
+from deep_irl.data import load_dataset
 from deep_irl.export.loader import FeatureMismatchError
 from deep_irl.export.onnx_model import CARD_KEY, export_model
-from deep_irl.training.train import PROJECT_ROOT, train
+from deep_irl.rewards import CellMLP
+
+SCRIPTS = __import__("pathlib").Path(__file__).resolve().parents[1] / "scripts"
 
 
 @pytest.fixture(scope="module")
 def grid_run(tmp_path_factory):
     root = tmp_path_factory.mktemp("grid")
-    train(make_cfg(root, "debug=fast", "model=conv", "logger.enabled=false"))
+    train(make_cfg(root, "debug=fast", "model=conv", "logger.enabled=false"), root)
     return root
 
 
@@ -32,13 +36,14 @@ def lattice_run(tmp_path_factory):
     train(
         make_cfg(
             root, "experiment=highway_lattice", "debug=fast", "data.max_maps=150", "logger.enabled=false"
-        )
+        ),
+        root,
     )
     return root
 
 
 def test_onnx_equals_torch_on_several_map_sizes(grid_run, tmp_path):
-    card = export_model(grid_run, tmp_path / "export")
+    card = export_run(grid_run, tmp_path / "export")
     model, _ = load_trained(grid_run, card["input"]["channels"])
     exported = load_reward_model(tmp_path / "export")
     rng = np.random.default_rng(0)
@@ -51,7 +56,7 @@ def test_onnx_equals_torch_on_several_map_sizes(grid_run, tmp_path):
 
 
 def test_lattice_model_exports_with_a_dynamic_node_count(lattice_run, tmp_path):
-    card = export_model(lattice_run, tmp_path / "export")
+    card = export_run(lattice_run, tmp_path / "export")
     assert card["map"]["kind"] == "lattice" and card["map"]["action_names"][1] == "IDLE"
     model, _ = load_trained(lattice_run, card["input"]["channels"])
     exported = load_reward_model(tmp_path / "export" / "reward.onnx")
@@ -61,7 +66,7 @@ def test_lattice_model_exports_with_a_dynamic_node_count(lattice_run, tmp_path):
 
 
 def test_model_card_round_trips_and_says_what_a_consumer_needs(grid_run, tmp_path):
-    card = export_model(grid_run, tmp_path / "e")
+    card = export_run(grid_run, tmp_path / "e")
     on_disk = json.loads((tmp_path / "e" / "model_card.json").read_text())
     in_onnx = {p.key: p.value for p in onnx.load(str(tmp_path / "e" / "reward.onnx")).metadata_props}
     with safe_open(str(tmp_path / "e" / "weights.safetensors"), framework="pt") as f:
@@ -73,12 +78,14 @@ def test_model_card_round_trips_and_says_what_a_consumer_needs(grid_run, tmp_pat
     assert len(card["input"]["normalisation"]["mean"]) == 6 and card["input"]["normalisation"]["inside_graph"]
     assert card["map"]["cell_size_m"] == 0.5 and card["reward_to_cost"]["formula"] == "cost = -reward"
     assert card["training"]["data_sha256"] and card["provenance"]["reproduce"].startswith("deep-irl-train")
+    assert card["training"]["trained_on_demonstrations"] > 0 and card["training"]["trained_on_maps"] > 0
+    assert card["input"]["feature_extraction"] is None  # a procedural world, not a ROS map
     assert "test/success_rate" in card["training"]["metrics"]
     assert (tmp_path / "e" / "config.yaml").exists()
 
 
 def test_loader_rejects_mismatched_features(grid_run, tmp_path):
-    export_model(grid_run, tmp_path / "e")
+    export_run(grid_run, tmp_path / "e")
     m = load_reward_model(tmp_path / "e")
     with pytest.raises(FeatureMismatchError, match="5 channels, the model card expects 6"):
         m.predict(np.zeros((1, 5, 8, 8), np.float32))
@@ -94,65 +101,125 @@ def test_loader_rejects_mismatched_features(grid_run, tmp_path):
     assert np.isinf(cost[0, 1]) and np.all(cost[np.eye(8, dtype=bool)] > 0)
 
 
-def test_readme_train_export_plan_lines_run(tmp_path):
-    """The README's four lines (shortened run), end to end: a PNG comes out."""
-    run = tmp_path / "quick"
-    cmds = [
-        ["deep_irl.training.train", "debug=fast", f"paths.run_dir={run}", "trainer.threads=1"],
-        ["deep_irl.export.cli", f"ckpt={run}", f"hydra.run.dir={tmp_path}/h1"],
-    ]
-    for c in cmds:
-        if c[0] == "deep_irl.export.cli":
-            code = "from deep_irl.export.cli import export_main; export_main()"
-            args = [sys.executable, "-c", code, *c[1:]]
-        else:
-            args = [sys.executable, "-m", *c]
-        res = subprocess.run(args, capture_output=True, text=True, cwd=PROJECT_ROOT, timeout=300)
-        assert res.returncode == 0, res.stderr[-3000:]
-    code = "from deep_irl.export.cli import costmap_main; costmap_main()"
+def test_card_records_every_override_of_the_run(tmp_path):
+    """provenance.reproduce is the exact command: a run with model=linear and its own data file."""
+    import shutil
+
+    shutil.copy(resolve_path("pkg://datasets/objectworld.npz"), tmp_path / "mine.npz")
     res = subprocess.run(
         [
             sys.executable,
-            "-c",
-            code,
-            f"export={run}/export",
-            "features=data/navigation.npz",
-            "map_index=0",
-            f"out={run}/costmap",
-            f"hydra.run.dir={tmp_path}/h2",
+            "-m",
+            "deep_irl",
+            "train",
+            "experiment=objectworld",
+            "model=linear",
+            "data.path=mine.npz",
+            "debug=fast",
+            "trainer.threads=1",
+            "hydra.run.dir=r",
         ],
         capture_output=True,
         text=True,
-        cwd=PROJECT_ROOT,
+        cwd=tmp_path,
         timeout=300,
     )
     assert res.returncode == 0, res.stderr[-3000:]
-    assert (
-        (run / "costmap.npy").exists() and (run / "costmap.pgm").exists() and (run / "costmap.yaml").exists()
+    card = export_run(tmp_path / "r")
+    assert card["provenance"]["reproduce"] == (
+        "deep-irl-train experiment=objectworld model=linear data.path=mine.npz debug=fast trainer.threads=1"
     )
-    from deep_irl.data import load_dataset
+    assert card["model"]["class"] == "LinearReward"
+    assert card["training"]["data"] == str(tmp_path / "mine.npz")  # absolute: valid from any folder
+    ds = load_dataset(tmp_path / "mine.npz").subset(range(12))
+    assert card["training"]["trained_on_demonstrations"] < len(ds)  # the train split only
 
-    ds = load_dataset(PROJECT_ROOT / "data" / "navigation.npz")
+
+def test_costmap_extracts_features_as_the_card_says():
+    from types import SimpleNamespace
+
+    from omegaconf import OmegaConf
+
+    from deep_irl.app.config import ConfigError
+    from deep_irl.app.costmap import extraction_settings
+
+    card = {
+        "input": {"feature_extraction": {"source": "ros_map", "distance_clip": 2.5, "unknown_passable": True}}
+    }
+    model = SimpleNamespace(card=card)
+    cfg = OmegaConf.create({"distance_clip": None, "unknown_passable": None, "extra_layers": {}})
+    assert extraction_settings(cfg, model) == {
+        "distance_clip": 2.5,
+        "unknown_passable": True,
+        "extra_layers": {},
+    }
+    cfg.distance_clip = 1.0  # the command line wins
+    assert extraction_settings(cfg, model)["distance_clip"] == 1.0
+    card["input"]["feature_extraction"]["extra_layers"] = {"slope": "train_slope.png"}
+    with pytest.raises(ConfigError, match="extra_layers"):
+        extraction_settings(cfg, model)
+
+
+def test_export_library_takes_a_model_and_its_dataset(tmp_path):
+    """deep_irl.export needs no run and no config: a model and the dataset of its features."""
+    ds = load_dataset(resolve_path("pkg://datasets/navigation.npz")).subset(range(2))
+    model = CellMLP(len(ds.feature_names), hidden=8, depth=1)
+    model.fit_normalization(ds.feature_tensor(), ds.mdp().state_mask)
+    card = export_model(model, ds, tmp_path / "lib", training={"note": "untrained"})
+    assert card["training"] == {"note": "untrained"} and card["input"]["feature_names"] == list(
+        ds.feature_names
+    )
+    m = onnx.load(str(tmp_path / "lib" / "reward.onnx"))
+    lowest = onnx.helper.find_min_ir_version_for(list(m.opset_import), ignore_unknown=True)
+    assert m.ir_version == lowest == card["onnx"]["ir_version"] == 8, (m.ir_version, list(m.opset_import))
+    x = ds.features[0][None].astype(np.float32)
+    ref = model(torch.from_numpy(x)).detach().numpy()
+    assert np.abs(load_reward_model(tmp_path / "lib").predict(x) - ref).max() < 1e-5
+    assert not (tmp_path / "lib" / "config.yaml").exists()  # no config given, none written
+
+
+def test_readme_train_export_plan_lines_run(tmp_path):
+    """The README's four lines (shortened run), end to end from a folder of the user's, with
+    relative paths: a cost map and a PNG come out, all inside the run directory."""
+
+    def sh(*args):
+        res = subprocess.run(list(args), capture_output=True, text=True, cwd=tmp_path, timeout=300)
+        assert res.returncode == 0, res.stdout[-2000:] + res.stderr[-3000:]
+        return res.stdout
+
+    py = sys.executable
+    sh(py, "-m", "deep_irl", "train", "debug=fast", "trainer.threads=1", "hydra.run.dir=outputs/quickstart")
+    out = sh(py, "-m", "deep_irl", "export", "ckpt=outputs/quickstart")
+    assert "outputs/quickstart/export/reward.onnx" in out
+    out = sh(
+        py,
+        "-m",
+        "deep_irl",
+        "costmap",
+        "export=outputs/quickstart/export",
+        "features=pkg://datasets/navigation.npz",
+        "map_index=0",
+    )
+    stem = tmp_path / "outputs" / "quickstart" / "costmaps" / "navigation_map0"
+    assert "outputs/quickstart/costmaps/navigation_map0.yaml" in out  # it prints the paths it wrote
+    for suffix in (".npy", ".pgm", ".yaml"):
+        assert stem.with_suffix(suffix).exists()
+    # nothing stray in the user's folder: the run directory holds everything
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["outputs"]
+    ds = load_dataset(resolve_path("pkg://datasets/navigation.npz"))
     cells = ds.trajectories[int(np.flatnonzero(ds.traj_map == 0)[0])]  # an expert path on map 0
     (r0, c0), (r1, c1) = cells[0], cells[-1]
-    res = subprocess.run(
-        [
-            sys.executable,
-            "scripts/plan_on_costmap.py",
-            f"{run}/costmap.yaml",
-            "--start",
-            str(r0),
-            str(c0),
-            "--goal",
-            str(r1),
-            str(c1),
-            "--out",
-            f"{run}/plan.png",
-        ],
-        capture_output=True,
-        text=True,
-        cwd=PROJECT_ROOT,
-        timeout=300,
+    sh(
+        py,
+        str(SCRIPTS / "plan_on_costmap.py"),
+        "outputs/quickstart/costmaps/navigation_map0.yaml",
+        "--start",
+        str(r0),
+        str(c0),
+        "--goal",
+        str(r1),
+        str(c1),
+        "--out",
+        "outputs/quickstart/plan.png",
     )
-    assert res.returncode == 0, res.stderr[-3000:] + res.stdout[-3000:]
-    assert (run / "plan.png").stat().st_size > 1000
+    assert (tmp_path / "outputs" / "quickstart" / "plan.png").stat().st_size > 1000

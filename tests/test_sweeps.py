@@ -18,8 +18,8 @@ from hydra import compose, initialize_config_dir
 from hydra.core.global_hydra import GlobalHydra
 from omegaconf import OmegaConf
 
-from deep_irl.training.sweeps import guess_direction, main, summarize_sweep
-from deep_irl.training.train import CONF_DIR
+from deep_irl.app.common import CONF_DIR
+from deep_irl.app.sweeps import guess_direction, main, summarize_sweep
 
 FAST = ["debug=fast", "trainer.threads=1", "logger.enabled=false"]
 PRESETS = sorted(f[:-5] for f in os.listdir(os.path.join(CONF_DIR, "hparams_search")) if f.endswith(".yaml"))
@@ -40,10 +40,9 @@ def multirun(tmp_path: Path, *overrides: str, env: dict | None = None) -> Path:
         [
             sys.executable,
             "-m",
-            "deep_irl.training.train",
+            "deep_irl.app.train",
             "-m",
             *FAST,
-            f"paths.output_dir={tmp_path}",
             *overrides,
         ],
         capture_output=True,
@@ -53,7 +52,7 @@ def multirun(tmp_path: Path, *overrides: str, env: dict | None = None) -> Path:
         env={**os.environ, "OMP_NUM_THREADS": "1", **(env or {})},
     )
     assert out.returncode == 0, out.stdout[-2000:] + out.stderr[-4000:]
-    (sweep,) = [p.parent for p in (tmp_path / "multirun").rglob("summary.json")]
+    (sweep,) = [p.parent for p in (tmp_path / "outputs" / "multirun").rglob("summary.json")]
     return sweep
 
 

@@ -9,26 +9,29 @@ import sys
 
 import pytest
 import torch
-from hydra import compose, initialize_config_dir
-from hydra.core.global_hydra import GlobalHydra
 from hydra.utils import instantiate
 from omegaconf import OmegaConf, open_dict
 from safetensors.torch import load_file
 
-from deep_irl.training.train import CONF_DIR, PROJECT_ROOT, train
+from deep_irl.app.common import CONF_DIR, resolve_path
+from deep_irl.app.train import compose_config, run
 
 EXPERIMENTS = sorted(f[:-5] for f in os.listdir(os.path.join(CONF_DIR, "experiment")) if f.endswith(".yaml"))
 
 
-def make_cfg(tmp_path, *overrides, name="train"):
-    GlobalHydra.instance().clear()
-    with initialize_config_dir(config_dir=CONF_DIR, version_base="1.3"):
-        cfg = compose(config_name=name, overrides=list(overrides))
-    GlobalHydra.instance().clear()
-    if name == "train":
-        with open_dict(cfg):
-            cfg.paths.run_dir = str(tmp_path)
-    return cfg
+def make_cfg(tmp_path, *overrides):
+    return compose_config(overrides)
+
+
+def train(cfg, run_dir):
+    """The run as the app does it, into ``run_dir``: (metrics, objects)."""
+    res = run(cfg, run_dir)
+    return res.metrics, {
+        "model": res.model,
+        "problems": res.problems,
+        "run_dir": res.run_dir,
+        "history": res.history,
+    }
 
 
 @pytest.mark.parametrize("experiment", EXPERIMENTS)
@@ -36,7 +39,7 @@ def test_every_experiment_composes_and_builds_its_model(tmp_path, experiment):
     cfg = make_cfg(tmp_path, f"experiment={experiment}")
     assert cfg.experiment_name == experiment
     OmegaConf.to_container(cfg, resolve=True)  # every interpolation resolves
-    assert (PROJECT_ROOT / cfg.data.path).exists(), f"{experiment}: dataset {cfg.data.path} is missing"
+    assert resolve_path(cfg.data.path).exists(), f"{experiment}: dataset {cfg.data.path} is missing"
     model = instantiate(cfg.model, in_channels=4)
     assert isinstance(model, torch.nn.Module)
 
@@ -51,9 +54,8 @@ def test_short_run_through_the_hydra_app(tmp_path):
         [
             sys.executable,
             "-m",
-            "deep_irl.training.train",
+            "deep_irl.app.train",
             "debug=fast",
-            f"paths.output_dir={tmp_path}",
             "trainer.threads=1",
         ],
         capture_output=True,
@@ -63,7 +65,8 @@ def test_short_run_through_the_hydra_app(tmp_path):
     )
     assert out.returncode == 0, out.stderr[-3000:]
     assert "held-out metrics:" in out.stdout and "tensorboard --logdir" in out.stdout
-    (run,) = list((tmp_path / "train" / "navigation").iterdir())
+    # the default run directory is outputs/... under the current directory
+    (run,) = list((tmp_path / "outputs" / "train" / "navigation").iterdir())
     metrics = json.loads((run / "metrics.json").read_text())["metrics"]
     for key in ("test/nll", "test/success_rate", "test/mhd_cells", "val/visitation_l1"):
         assert key in metrics
@@ -77,10 +80,9 @@ def test_short_run_through_the_hydra_app(tmp_path):
         [
             sys.executable,
             "-m",
-            "deep_irl.eval.cli",
-            f"ckpt={run}",
+            "deep_irl.app.evaluate",
+            f"ckpt={run.relative_to(tmp_path)}",  # a path relative to the current directory
             "split=test",
-            f"hydra.run.dir={tmp_path}/ev",
         ],
         capture_output=True,
         text=True,
@@ -105,15 +107,15 @@ def test_resume_continues_to_the_same_result(tmp_path):
         "trainer.eval_train=false",
     ]
     full = make_cfg(tmp_path / "full", *common)
-    train(full)
+    train(full, tmp_path / "full")
     part = make_cfg(tmp_path / "part", *common)
     with open_dict(part):
         part.trainer.steps = 3  # "interrupted" after 3 steps
-    train(part)
+    train(part, tmp_path / "part")
     with open_dict(part):
         part.trainer.steps = 6
         part.trainer.resume = True
-    metrics, _ = train(part)
+    metrics, _ = train(part, tmp_path / "part")
     assert metrics["steps"] == 6
     a = load_file(str(tmp_path / "full" / "checkpoints" / "last.safetensors"))
     b = load_file(str(tmp_path / "part" / "checkpoints" / "last.safetensors"))
@@ -132,7 +134,7 @@ def test_apprenticeship_baseline_runs_in_the_same_app(tmp_path):
         "trainer.apprenticeship.iterations=3",
         "logger.enabled=false",
     )
-    metrics, objs = train(cfg)
+    metrics, objs = train(cfg, tmp_path)
     assert "test/evd" in metrics and metrics["test/evd"] >= 0
     assert len(objs["history"]) >= 2
     assert float(objs["model"].linear.weight.detach().norm()) == pytest.approx(1.0, rel=1e-5)
@@ -145,7 +147,8 @@ def test_apprenticeship_baseline_runs_in_the_same_app(tmp_path):
                 "model=cell_mlp",
                 "trainer.algorithm=apprenticeship",
                 "logger.enabled=false",
-            )
+            ),
+            tmp_path / "x",
         )
 
 
@@ -159,7 +162,7 @@ def test_lattice_irl_short_run_and_closed_loop_driving(tmp_path):
         "trainer.batch_maps=16",
         "logger.enabled=false",
     )
-    metrics, objs = train(cfg)
+    metrics, objs = train(cfg, tmp_path)
     assert (
         metrics["test/action_accuracy"] > 0.5 and metrics["test/nll"] < 1.6
     )  # log(5) = 1.61: better than uniform
@@ -167,7 +170,7 @@ def test_lattice_irl_short_run_and_closed_loop_driving(tmp_path):
     from deep_irl.eval import driving
 
     model = objs["model"]
-    ds = load_dataset(PROJECT_ROOT / "data" / "highway.npz").subset(range(40))
+    ds = load_dataset(resolve_path("pkg://datasets/highway.npz")).subset(range(40))
     ranking = driving.reward_ranking(model, ds)
     assert set(ranking) >= {"risk", "lane", "speed"}
     assert all(-1 <= r["learned"] <= 1 for r in ranking.values())
@@ -175,3 +178,38 @@ def test_lattice_irl_short_run_and_closed_loop_driving(tmp_path):
     assert set(res) == {"learned", "idle"}
     for r in res.values():
         assert {"crash_rate", "mean_return", "mean_speed", "right_lane_share"} <= set(r)
+
+
+def test_notebook_api_trains_with_the_same_progress_lines(tmp_path, capsys, monkeypatch):
+    import logging
+
+    import deep_irl
+
+    monkeypatch.chdir(tmp_path)
+    for h in list(logging.getLogger("deep_irl").handlers):  # a fresh interpreter has none
+        logging.getLogger("deep_irl").removeHandler(h)
+    result = deep_irl.train(["debug=fast", "trainer.threads=1", "logger.enabled=false"], run_dir="nb")
+    out = capsys.readouterr().out
+    assert "step 4/4 loss" in out and "held-out metrics:" in out and "run directory:  nb" in out
+    assert (
+        result.run_dir == tmp_path / "nb" and (tmp_path / "nb" / "checkpoints" / "last.safetensors").exists()
+    )
+    assert "test/success_rate" in result.metrics and isinstance(result.model, torch.nn.Module)
+    assert result.metrics["train_demos"] == len(result.problems["train"].demos) > 0
+
+
+def test_checkpoints_respect_the_umask(tmp_path):
+    import os
+    import stat
+
+    from deep_irl.rewards import LinearReward
+    from deep_irl.training.checkpoint import save_checkpoint
+
+    old = os.umask(0o022)
+    try:
+        save_checkpoint(tmp_path / "c.safetensors", LinearReward(3))
+    finally:
+        os.umask(old)
+    mode = stat.S_IMODE((tmp_path / "c.safetensors").stat().st_mode)
+    assert mode == 0o644, oct(mode)  # group and others may read, as with any file the user writes
+    assert [p.name for p in tmp_path.iterdir()] == ["c.safetensors"]  # no temporary left

@@ -31,7 +31,7 @@ from deep_irl.data.worlds.navigation import BUILDING, GRASS, PATH, ROAD, WATER, 
 from deep_irl.mdp import MOVES_8, GridMDP
 from deep_irl.planning import least_cost_path, path_cost, value_iteration
 
-DATA = os.path.join(os.path.dirname(__file__), "..", "data")
+DATA = os.path.join(os.path.dirname(__file__), "..", "deep_irl", "datasets")
 
 
 # ---------------------------------------------------------------------- ObjectWorld

@@ -1,4 +1,5 @@
-"""Demonstration datasets (one versioned .npz format) and the benchmark worlds that generate them."""
+"""Demonstration datasets (one versioned .npz format), the benchmark worlds that generate them, and
+:class:`Problem`: a dataset split as planner tensors (what training and evaluation consume)."""
 
 from deep_irl.data.dataset import (
     FORMAT_VERSION,
@@ -9,8 +10,11 @@ from deep_irl.data.dataset import (
     load_dataset,
     split_indices,
 )
+from deep_irl.data.problem import Batch, Problem
 
 __all__ = [
+    "Batch",
+    "Problem",
     "FORMAT_VERSION",
     "DatasetError",
     "GridDataset",

@@ -15,13 +15,13 @@ nothing is silently dropped. Both datasets convert to the planner's tensors
 from __future__ import annotations
 
 import os
-import tempfile
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
 import torch
 
+from deep_irl.files import atomic_write
 from deep_irl.mdp import MOVES_4, MOVES_8, GridMDP, TabularMDP, pad_maps
 from deep_irl.planning import Trajectories
 
@@ -760,19 +760,8 @@ def _unpack(offsets: np.ndarray, flat: np.ndarray) -> list[np.ndarray]:
 
 def atomic_savez(path: str | os.PathLike, arrays: dict) -> None:
     """np.savez_compressed to a temporary file in the same folder, then an atomic rename."""
-    path = os.fspath(path)
-    folder = os.path.dirname(os.path.abspath(path))
-    os.makedirs(folder, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=folder, suffix=".npz.tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            np.savez_compressed(f, **arrays)
-        os.chmod(tmp, 0o644)  # mkstemp makes it owner-only
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    with atomic_write(path) as tmp, open(tmp, "wb") as f:
+        np.savez_compressed(f, **arrays)
 
 
 def _open(path) -> np.lib.npyio.NpzFile:

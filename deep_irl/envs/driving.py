@@ -219,8 +219,11 @@ def evaluate(
     seed: int = 0,
     settings: HighwaySettings = EXPERT_SETTINGS,
     max_steps: int | None = None,
+    progress: Callable[..., None] | None = None,
+    label: str = "policy",
 ) -> dict:
-    """Run ``episodes`` episodes (seeds seed, seed + 1, ...) and summarise.
+    """Run ``episodes`` episodes (seeds seed, seed + 1, ...) and summarise; ``progress`` (e.g.
+    ``logging.info``) gets a line about every 10% of the episodes.
 
     Returns a dict: ``episodes``, ``crashes``, ``crash_rate``, ``mean_return`` (the env's
     reward, summed per episode), ``returns``, ``mean_speed`` (m/s, forward speed after each
@@ -235,8 +238,22 @@ def evaluate(
     t0 = time.perf_counter()
     records = []
     try:
+        every = max(1, episodes // 10)
         for k in range(episodes):
             records.append(run_episode(policy, env, seed + k, cap))
+            if progress is not None and ((k + 1) % every == 0 or k + 1 == episodes):
+                done = k + 1
+                crashes = sum(r["crashed"] for r in records)
+                elapsed = time.perf_counter() - t0
+                progress(
+                    "driving %s: %d/%d episodes, %d crashes, %.0f s (eta %.0f s)",
+                    label,
+                    done,
+                    episodes,
+                    crashes,
+                    elapsed,
+                    elapsed / done * (episodes - done),
+                )
     finally:
         env.close()
     counts = np.bincount(np.concatenate([r["actions"] for r in records]), minlength=N_ACTIONS)

@@ -33,6 +33,7 @@ def closed_loop(
     episodes: int = 50,
     seed: int = 1000,
     baselines: tuple[str, ...] = ("expert", "idle", "random"),
+    progress=None,
 ) -> dict:
     """Drive ``episodes`` seeded episodes with each policy; returns {policy: metrics} (crash rate,
     mean return under the env's reward, mean speed, right-lane share, ...; deep_irl.envs.driving)."""
@@ -44,7 +45,7 @@ def closed_loop(
         policies[name] = makers[name]()
     out = {}
     for name, policy in policies.items():
-        res = evaluate(policy, episodes, seed=seed)
+        res = evaluate(policy, episodes, seed=seed, progress=progress, label=name)
         out[name] = {k: v for k, v in res.items() if not isinstance(v, list)}
     return out
 

@@ -12,6 +12,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
+from deep_irl.data import Problem
 from deep_irl.eval.metrics import (
     demo_nll,
     expected_value_difference,
@@ -21,7 +22,6 @@ from deep_irl.eval.metrics import (
 )
 from deep_irl.planning import expected_visitation, soft_value_iteration
 from deep_irl.rewards import RewardNet
-from deep_irl.training.problem import Problem
 
 
 @torch.no_grad()

@@ -10,8 +10,9 @@ Convention (docs/ros_maps.md):
   per-step penalty of ``offset`` (plus ``floor / scale``) to the reward.
 * Files of a cost map ``STEM``: ``STEM.npy`` (float32 (H, W), row 0 = top of the map,
   impassable = ``inf``; exact), ``STEM.pgm`` (8-bit) + ``STEM.yaml`` (a Nav2 map_server map,
-  ``mode: scale``): the cost is quantised to the occupancy values 0..99 (``value =
-  rint(99 * min(cost, cost_max) / cost_max)``) and impassable cells get 100 (black pixel). Higher
+  ``mode: scale``): the cost is quantised to the occupancy values 0..98 (``value =
+  rint(98 * min(cost, cost_max) / cost_max)``) and impassable cells get 100 (black pixel); 99 is
+  never written, since Nav2 (since late 2025) reads 99 as the inscribed cost (253). Higher
   cost = darker pixel; the YAML's thresholds are chosen so that Nav2's scale rule gives back
   exactly these values (:func:`value_pixels`). The YAML states the scaling in comments and in a
   ``deep_irl`` block (ignored by map_server) that :func:`load_costmap` reads.
@@ -39,7 +40,7 @@ from deep_irl.io.ros_map import (
 from deep_irl.planning.paths import least_cost_path, path_cost
 
 COSTMAP_FORMAT = "deep_irl.costmap/1"
-LEVELS = 99  # passable costs -> occupancy values 0..LEVELS; 100 = impassable
+LEVELS = 98  # passable costs -> occupancy values 0..LEVELS; 100 = impassable (Nav2 reads 99 as inscribed)
 LETHAL = 100
 FREE_THRESH = 0.001
 OCCUPIED_THRESH = 0.999
@@ -260,9 +261,10 @@ def save_costmap(
             "#   " + ", ".join(f"{k} = {scaling[k]!r}" for k in ("offset", "scale", "floor") if k in scaling)
         )
     lines.append(f"# Exact float32 costs (inf = impassable): {npy.name if write_npy else 'not written'}.")
-    lines.append(
-        "# For graded costs in a Nav2 static layer set trinary_costmap: false (value >= 100 is lethal)."
-    )
+    lines += [
+        "# Nav2: set the costmap's (not the static layer's) trinary_costmap: false for graded costs;",
+        "#   publish this map on its own topic (static_layer.map_topic), apart from AMCL's /map.",
+    ]
     lines += [
         f"image: {pgm.name}",
         "mode: scale",

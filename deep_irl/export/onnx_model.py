@@ -1,49 +1,58 @@
 """Export a trained reward network for planners: ONNX + safetensors + config + model card.
 
-``export_model(ckpt, out_dir)`` writes
+``export_model(model, dataset, out_dir)`` writes
 
 * ``reward.onnx``: the reward network alone, exported with ``torch.onnx.export(..., dynamo=True)``,
   input ``features`` (B, C, H, W) (grids) or (B, F, S) (lattices) with dynamic batch, height and
   width (node count), output ``reward`` (B, H, W) / (B, S); feature normalisation is inside the
-  graph; the model card is also in the ONNX ``metadata_props`` (key ``deep_irl.model_card``);
+  graph; the model card is also in the ONNX ``metadata_props`` (key ``deep_irl.model_card``). The
+  file uses opset 18 by default and declares the lowest ONNX IR version its opsets allow (IR 8
+  for opset 18), so that older ONNX Runtimes read it (IR 10 is refused by ONNX Runtime <= 1.17;
+  the export reads in ONNX Runtime 1.16.3, tested);
 * ``weights.safetensors`` (the network's state dict, normalisation buffers included);
-* ``config.yaml`` (the run's resolved config) and ``model_card.json`` (docs/export.md).
+* ``config.yaml`` (the run's resolved config, when given) and ``model_card.json``.
 
+A library function: it takes the model and the dataset it was trained on (for the feature names,
+units and extraction settings), plus plain dicts describing training and provenance; no Hydra.
 TorchScript is deprecated and pickled modules are not an export.
 """
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
+import io
 import json
-import subprocess
+import logging
+import os
+import warnings
+from importlib import metadata
 from pathlib import Path
 
 import numpy as np
 import torch
-from omegaconf import OmegaConf
+import yaml
 from safetensors.torch import save_file
 
-import deep_irl
-from deep_irl.data import GridDataset, load_dataset
-from deep_irl.training.checkpoint import read_metadata
-from deep_irl.training.train import PROJECT_ROOT, resolve_path
+from deep_irl.data import GridDataset, LatticeDataset
+from deep_irl.rewards import RewardNet
 
 CARD_KEY = "deep_irl.model_card"
 CARD_FORMAT = "deep-irl-model-card/1"
+# Opset 18 (IR 8): read by ONNX Runtime 1.16.3 (tested) and newer; torch's exporter defaults to 20.
+DEFAULT_OPSET = 18
+# Dataset meta keys that say how features were extracted from a map (deep_irl.io.ros_map):
+# deep-irl-costmap must extract a new map's features the same way.
+EXTRACTION_KEYS = (
+    "unknown_passable",
+    "lethal_threshold",
+    "distance_clip",
+    "occupancy_channel",
+    "extra_layers",
+)
 
 
-def git_commit() -> str | None:
-    try:
-        out = subprocess.run(
-            ["git", "rev-parse", "HEAD"], cwd=PROJECT_ROOT, capture_output=True, text=True, timeout=5
-        )
-        return out.stdout.strip() or None if out.returncode == 0 else None
-    except (OSError, subprocess.SubprocessError):
-        return None
-
-
-def _sha256(path: Path) -> str:
+def sha256(path: str | os.PathLike) -> str:
     h = hashlib.sha256()
     with open(path, "rb") as f:
         for chunk in iter(lambda: f.read(1 << 20), b""):
@@ -51,35 +60,45 @@ def _sha256(path: Path) -> str:
     return h.hexdigest()
 
 
-def reproduce_command(cfg) -> str:
-    """The deep-irl-train command line that reproduces a run (its overrides, as Hydra kept them)."""
+def feature_extraction(dataset: GridDataset | LatticeDataset) -> dict | None:
+    """How the dataset's features were made from a map (ROS maps), or None (procedural worlds)."""
+    meta = dataset.meta or {}
+    if meta.get("source") != "ros_map":
+        return None
+    out = {"source": "ros_map"}
+    out.update({k: meta[k] for k in EXTRACTION_KEYS if k in meta})
+    return out
+
+
+def package_version() -> str:
     try:
-        overrides = list(cfg.hydra.overrides.task)
-    except Exception:
-        overrides = None
-    if overrides is None:
-        exp = cfg.get("experiment_name", "default")
-        overrides = [f"experiment={exp}", f"seed={cfg.seed}"] if exp != "default" else [f"seed={cfg.seed}"]
-    return "deep-irl-train " + " ".join(overrides)
+        return metadata.version("deep-irl")
+    except metadata.PackageNotFoundError:  # run from a source tree that is not installed
+        return "unknown"
 
 
-def build_card(model, cfg, meta: dict, metrics: dict | None) -> dict:
+def build_card(
+    model: RewardNet,
+    dataset: GridDataset | LatticeDataset,
+    training: dict | None = None,
+    provenance: dict | None = None,
+    model_config: dict | None = None,
+) -> dict:
     """The model card: what a consumer needs to feed the model and read its output."""
-    data_path = resolve_path(cfg.data.path)
-    ds = load_dataset(data_path)
-    grid = isinstance(ds, GridDataset)
-    units = list(ds.feature_units) if grid and ds.feature_units is not None else None
+    grid = isinstance(dataset, GridDataset)
+    units = list(dataset.feature_units) if grid and dataset.feature_units is not None else None
     negative = getattr(model, "output", "free") == "negative"
-    card = {
+    return {
         "format": CARD_FORMAT,
-        "model": {"class": type(model).__name__, "config": OmegaConf.to_container(cfg.model, resolve=True)},
+        "model": {"class": type(model).__name__, "config": model_config},
         "input": {
             "name": "features",
             "layout": "(batch, channel, height, width)" if grid else "(batch, feature, node)",
             "dtype": "float32",
-            "channels": len(ds.feature_names),
-            "feature_names": list(ds.feature_names),
+            "channels": len(dataset.feature_names),
+            "feature_names": list(dataset.feature_names),
             "feature_units": units,
+            "feature_extraction": feature_extraction(dataset),
             "normalisation": {
                 "inside_graph": True,
                 "mean": model.feature_mean.tolist(),
@@ -114,55 +133,48 @@ def build_card(model, cfg, meta: dict, metrics: dict | None) -> dict:
         ),
         "map": {
             "kind": "grid" if grid else "lattice",
-            "cell_size_m": float(np.median(ds.cell_size)) if grid else None,
-            "connectivity": ds.connectivity if grid else None,
-            "moves": [list(m) for m in ds.moves] if grid else None,
-            "action_names": None if grid else ds.action_names,
+            "cell_size_m": float(np.median(dataset.cell_size)) if grid else None,
+            "connectivity": dataset.connectivity if grid else None,
+            "moves": [list(m) for m in dataset.moves] if grid else None,
+            "action_names": None if grid else dataset.action_names,
         },
-        "training": {
-            "data": str(cfg.data.path),
-            "data_sha256": _sha256(data_path),
-            "maps": ds.n_maps,
-            "demonstrations": len(ds),
-            "split": list(cfg.data.split),
-            "algorithm": cfg.trainer.algorithm,
-            "objective": cfg.trainer.get("objective", "visitation"),
-            "planner": OmegaConf.to_container(cfg.planner, resolve=True),
-            "steps": meta.get("step"),
-            "metrics": metrics or {},
-        },
+        "training": dict(training or {}),
         "provenance": {
-            "deep_irl_version": deep_irl.__version__,
-            "git_commit": git_commit(),
+            "deep_irl_version": package_version(),
             "torch_version": torch.__version__,
-            "reproduce": reproduce_command(cfg),
+            **(provenance or {}),
         },
     }
-    return card
 
 
-def export_model(ckpt: str | Path, out_dir: str | Path, opset: int | None = None) -> dict:
-    """Export checkpoint ``ckpt`` (a run directory or .safetensors) to ``out_dir``; returns the card."""
-    from deep_irl.eval.cli import checkpoint_path, load_trained
+def export_model(
+    model: RewardNet,
+    dataset: GridDataset | LatticeDataset,
+    out_dir: str | os.PathLike,
+    *,
+    training: dict | None = None,
+    provenance: dict | None = None,
+    config: dict | None = None,
+    opset: int | None = None,
+) -> dict:
+    """Export ``model`` (trained on ``dataset``'s features) to ``out_dir``; returns the model card.
 
-    path = checkpoint_path(ckpt)
-    meta = read_metadata(path)
-    cfg = OmegaConf.create(meta["config"])
-    ds = load_dataset(resolve_path(cfg.data.path))
-    grid = isinstance(ds, GridDataset)
-    n_channels = len(ds.feature_names)
-    model, _ = load_trained(path, n_channels)
+    ``training`` and ``provenance`` go into the card as given (e.g. the data file, the number of
+    demonstrations trained on, held-out metrics; the command that reproduces the run); ``config``
+    (the run's resolved config, a plain dict) is written as ``config.yaml`` and its ``model``
+    entry describes the network in the card.
+    """
     model = model.float().eval()
-    run_dir = path.parent.parent
-    metrics_file = run_dir / "metrics.json"
-    metrics = None
-    if metrics_file.exists():
-        all_metrics = json.loads(metrics_file.read_text())["metrics"]
-        metrics = {
-            k: v for k, v in all_metrics.items() if k.startswith(("val/", "test/")) and isinstance(v, float)
-        }
-    card = build_card(model, cfg, meta, metrics)
+    grid = isinstance(dataset, GridDataset)
+    n_channels = len(dataset.feature_names)
+    from onnx import helper
 
+    opset = DEFAULT_OPSET if opset is None else int(opset)
+    card = build_card(model, dataset, training, provenance, (config or {}).get("model"))
+    card["onnx"] = {
+        "opset": opset,
+        "ir_version": helper.find_min_ir_version_for([helper.make_opsetid("", opset)]),
+    }
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     example = torch.randn(2, n_channels, 8, 9) if grid else torch.randn(2, n_channels, 11)
@@ -172,23 +184,57 @@ def export_model(ckpt: str | Path, out_dir: str | Path, opset: int | None = None
         dims[3] = torch.export.Dim("width", min=2)
     else:
         dims[2] = torch.export.Dim("nodes", min=2)
-    kwargs = {} if opset is None else {"opset_version": int(opset)}
-    program = torch.onnx.export(
-        model,
-        (example,),
-        dynamo=True,
-        dynamic_shapes={"features": dims},
-        input_names=["features"],
-        output_names=["reward"],
-        **kwargs,
-    )
+    kwargs = {"opset_version": opset}
+    with _quiet():
+        program = torch.onnx.export(
+            model,
+            (example,),
+            dynamo=True,
+            verbose=False,
+            dynamic_shapes={"features": dims},
+            input_names=["features"],
+            output_names=["reward"],
+            **kwargs,
+        )
     program.model.metadata_props[CARD_KEY] = json.dumps(card)
-    program.save(str(out / "reward.onnx"))
+    onnx_path = out / "reward.onnx"
+    with _quiet():
+        program.save(str(onnx_path))
+    lower_ir_version(onnx_path)
     save_file(
         {k: v.detach().cpu().contiguous() for k, v in model.state_dict().items()},
         str(out / "weights.safetensors"),
         metadata={CARD_KEY: json.dumps(card)},
     )
-    (out / "config.yaml").write_text(OmegaConf.to_yaml(cfg, resolve=True))
+    if config is not None:
+        (out / "config.yaml").write_text(yaml.safe_dump(config, sort_keys=False))
     (out / "model_card.json").write_text(json.dumps(card, indent=2))
     return card
+
+
+def lower_ir_version(path: Path) -> int:
+    """Set the file's IR version to the lowest its opset imports allow; returns it."""
+    import onnx
+    from onnx import helper
+
+    m = onnx.load(str(path))
+    lowest = helper.find_min_ir_version_for(list(m.opset_import), ignore_unknown=True)
+    if lowest < m.ir_version:
+        m.ir_version = lowest
+        onnx.checker.check_model(m)
+        onnx.save(m, str(path))
+    return int(m.ir_version)
+
+
+@contextlib.contextmanager
+def _quiet():
+    """torch.onnx's progress lines and warnings are not the user's business: hold them back."""
+    sink = io.StringIO()
+    before = logging.root.manager.disable
+    logging.disable(logging.WARNING)  # the optimiser passes log INFO lines ("Removed 2 unused nodes")
+    try:
+        with warnings.catch_warnings(), contextlib.redirect_stdout(sink):
+            warnings.simplefilter("ignore")
+            yield
+    finally:
+        logging.disable(before)

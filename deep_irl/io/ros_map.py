@@ -744,6 +744,7 @@ def ros_map_dataset(
         "unknown_passable": unknown_passable,
         "lethal_threshold": lethal_threshold,
         "distance_clip": distance_clip,
+        "occupancy_channel": occupancy_channel,
         "extra_layers": {k: os.fspath(v) for k, v in (extra_layers or {}).items()},
         "paths": sources,
         "goal": goal,

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import torch
 
+from deep_irl.data import Batch, Problem
 from deep_irl.planning import (
     expected_visitation,
     policy_visitation,
@@ -24,7 +25,6 @@ from deep_irl.planning import (
     value_iteration,
 )
 from deep_irl.rewards import LinearReward
-from deep_irl.training.problem import Batch, Problem
 
 
 def feature_expectations(batch: Batch, phi: torch.Tensor, visits: torch.Tensor) -> torch.Tensor:

@@ -8,12 +8,13 @@ from __future__ import annotations
 
 import json
 import os
-import tempfile
 from typing import Any
 
 import numpy as np
 import torch
 from safetensors.torch import load_file, save_file
+
+from deep_irl.files import atomic_write
 
 FORMAT = "deep-irl-checkpoint-1"
 
@@ -62,18 +63,8 @@ def save_checkpoint(
     tensors["rng.torch"] = torch.get_rng_state()
     if rng is not None:
         meta["rng_numpy"] = rng.bit_generator.state
-    path = os.fspath(path)
-    folder = os.path.dirname(os.path.abspath(path))
-    os.makedirs(folder, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=folder, suffix=".safetensors.tmp")
-    os.close(fd)
-    try:
+    with atomic_write(path) as tmp:
         save_file(tensors, tmp, metadata={"deep_irl": json.dumps(meta, default=_json_default)})
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
 
 
 def read_metadata(path: str | os.PathLike) -> dict:

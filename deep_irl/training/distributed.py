@@ -4,10 +4,10 @@ Each process plans its share of every batch's maps and DistributedDataParallel a
 (averages) the gradients, so with equal shares the update equals the single-process update on
 the whole batch. gloo on CPU, nccl on CUDA. Rank 0 alone writes logs, checkpoints and metrics.
 
-    torchrun --nproc_per_node=2 -m deep_irl.training.train paths.run_dir=outputs/ddp hydra.run.dir=outputs/ddp
-    torchrun --no-python --nproc_per_node=2 deep-irl-train paths.run_dir=... hydra.run.dir=...
+    torchrun --nproc_per_node=2 -m deep_irl.app.train hydra.run.dir=outputs/ddp
+    torchrun --no-python --nproc_per_node=2 deep-irl-train hydra.run.dir=outputs/ddp
 
-Pass the run directory explicitly: Hydra's ``${now}`` resolves per process.
+Pass the run directory once (``hydra.run.dir``): the default name holds the time, which differs per process.
 """
 
 from __future__ import annotations

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from deep_irl.data import GridDataset, LatticeDataset
+from deep_irl.data.dataset import GridDataset, LatticeDataset
 from deep_irl.mdp import GridMDP, TabularMDP
 from deep_irl.planning import Starts, Trajectories
 

@@ -2,9 +2,11 @@
 #   deep-irl-train                          # the default experiment (navigation)
 #   deep-irl-train experiment=objectworld   # another preset
 #   deep-irl-train debug=fast               # any run, tiny and deterministic
+#   deep-irl-train hydra.run.dir=runs/mine  # the run directory (default: outputs/train/<experiment>/seed<seed>_<time>)
+# The defaults below are what runs without overrides; the experiment preset is a diff on top of them.
 defaults:
   - data: navigation
-  - model: conv
+  - model: cell_mlp
   - planner: default
   - optim: adam
   - trainer: default

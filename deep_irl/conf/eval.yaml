@@ -1,13 +1,16 @@
 # deep-irl-eval: evaluate a checkpoint (a run directory or a .safetensors file) on a split.
+defaults:
+  - override hydra/job_logging: stdout   # console only: no log file in the current directory
+  - _self_
 ckpt: ???
 split: test        # train | val | test (the run's own split) | all (every map of the dataset)
-data_path: null    # evaluate on another dataset file with the same feature channels
+data_path: null    # evaluate on another dataset file with the same feature channels (relative to the current directory)
 batch_maps: 32
 device: cpu
 out: null          # where to write the metrics JSON (default: <run dir>/eval_<split>.json)
 hydra:
   run:
-    dir: outputs/eval/${now:%Y-%m-%d_%H-%M-%S}
+    dir: .
   output_subdir: null
 driving:            # lattice (highway) runs: closed-loop driving in highway-env
   episodes: 50      # 0: skip

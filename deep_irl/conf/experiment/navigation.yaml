@@ -2,7 +2,6 @@
 # The default experiment: Deep MaxEnt IRL on procedural outdoor maps with goals.
 defaults:
   - override /data: navigation
-  - override /model: cell_mlp
 experiment_name: navigation
 model:
   output: negative     # rewards are costs: -softplus(.)

@@ -2,5 +2,5 @@
 defaults:
   - navigation
   - _self_
-path: data/binaryworld.npz
+path: pkg://datasets/binaryworld.npz
 split: [0.5, 0.25, 0.25]

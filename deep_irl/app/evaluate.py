@@ -2,75 +2,60 @@
 
     deep-irl-eval ckpt=outputs/train/navigation/<run>            # the run's own test split
     deep-irl-eval ckpt=<run>/checkpoints/last.safetensors split=val
-    deep-irl-eval ckpt=<run> data_path=data/other.npz split=all   # another dataset, all maps
+    deep-irl-eval ckpt=<run> data_path=other.npz split=all        # another dataset, all maps
 
-Prints the metrics and writes them to ``<run dir>/eval_<split>.json`` (or ``out``).
+Prints the metrics and writes them to ``<run dir>/eval_<split>.json`` (or ``out``). Lattice
+(highway) runs are also driven closed loop in highway-env, with progress lines.
 """
 
 from __future__ import annotations
 
 import json
+import logging
+import sys
 from pathlib import Path
 
 import hydra
-import torch
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig
 
-from deep_irl.data import LatticeDataset, load_dataset
-from deep_irl.eval.evaluate import evaluate
-from deep_irl.training.checkpoint import load_checkpoint, read_metadata
-from deep_irl.training.problem import Problem
-from deep_irl.training.train import (
+from deep_irl.app.common import (
     CONF_DIR,
+    checkpoint_path,
+    display_path,
     load_splits,
+    load_trained,
     planner_kwargs,
+    problem_from_cfg,
     resolve_device,
     resolve_path,
+    run_config,
+    run_dir_of_checkpoint,
     world_gamma,
 )
+from deep_irl.app.config import EVAL_RULES, ConfigError, check_config
+from deep_irl.data import LatticeDataset, load_dataset
+from deep_irl.eval.evaluate import evaluate
+from deep_irl.training.tb import Logger
 
-
-def checkpoint_path(ckpt: str | Path) -> Path:
-    """A run directory or a .safetensors file -> the checkpoint file."""
-    p = resolve_path(ckpt)
-    if p.is_dir():
-        p = p / "checkpoints" / "last.safetensors"
-    if not p.exists():
-        raise FileNotFoundError(f"{p}: no checkpoint (pass a run directory or a .safetensors file)")
-    return p
-
-
-def load_trained(ckpt: str | Path, in_channels: int, device: str | torch.device = "cpu"):
-    """Rebuild the reward network of a checkpoint and load its weights: (model, run config)."""
-    path = checkpoint_path(ckpt)
-    cfg = OmegaConf.create(read_metadata(path)["config"])
-    model = hydra.utils.instantiate(cfg.model, in_channels=in_channels)
-    load_checkpoint(path, model, restore_torch_rng=False)
-    return model.to(device).eval(), cfg
+log = logging.getLogger("deep_irl.eval")
 
 
 def run_eval(cfg: DictConfig) -> dict:
+    """Evaluate ``cfg.ckpt`` on ``cfg.split``; returns the metrics (also written as JSON)."""
+    check_config(cfg, EVAL_RULES, "deep-irl-eval")
     path = checkpoint_path(cfg.ckpt)
-    run_cfg = OmegaConf.create(read_metadata(path)["config"])
+    run_cfg = run_config(path)
     device = resolve_device(cfg.device)
     if cfg.data_path:
-        run_cfg.data.path = cfg.data_path
+        run_cfg.data.path = str(resolve_path(cfg.data_path))
     if cfg.split == "all":
         ds = load_dataset(resolve_path(run_cfg.data.path))
     else:
         parts = dict(zip(("train", "val", "test"), load_splits(run_cfg), strict=False))
         if cfg.split not in parts:
-            raise ValueError(f"split must be train, val, test or all; got {cfg.split!r}")
+            raise ConfigError(f"deep-irl-eval: split={cfg.split} does not exist in this run's data.split")
         ds = parts[cfg.split]
-    problem = Problem(
-        ds,
-        horizon=run_cfg.planner.horizon,
-        gamma=run_cfg.planner.gamma,
-        device=device,
-        horizon_factor=float(run_cfg.planner.get("horizon_factor", 1.0)),
-        reach_goal=bool(run_cfg.planner.get("reach_goal", False)),
-        align=str(run_cfg.planner.get("align", "end")),
-    )
+    problem = problem_from_cfg(ds, run_cfg, device)
     model, _ = load_trained(path, problem.n_channels, device)
     metrics = evaluate(
         model,
@@ -80,15 +65,17 @@ def run_eval(cfg: DictConfig) -> dict:
         planner_kwargs=planner_kwargs(run_cfg),
         success_tolerance=float(run_cfg.trainer.get("success_tolerance", 0.1)),
     )
+    run_dir = run_dir_of_checkpoint(path)
     if isinstance(ds, LatticeDataset) and int(cfg.driving.episodes) > 0:
-        metrics.update(drive(model, ds, cfg, path.parent.parent))
+        metrics.update(drive(model, ds, cfg, run_dir))
     metrics["checkpoint"] = str(path)
     metrics["split"] = cfg.split
-    out = Path(cfg.out) if cfg.out else path.parent.parent / f"eval_{cfg.split}.json"
+    out = resolve_path(cfg.out) if cfg.out else run_dir / f"eval_{cfg.split}.json"
+    out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(metrics, indent=2))
     for k, v in metrics.items():
         print(f"{k:24s} {v:.4f}" if isinstance(v, float) else f"{k:24s} {v}")
-    print(f"written to {out}")
+    print(f"written to {display_path(out)}")
     return metrics
 
 
@@ -96,10 +83,9 @@ def drive(model, ds: LatticeDataset, cfg: DictConfig, run_dir: Path) -> dict:
     """Closed-loop driving against the baselines, a recorded episode and reward-per-feature plots,
     logged to the run's TensorBoard; returns flat metrics (driving/<policy>/<metric>)."""
     from deep_irl.eval import driving
-    from deep_irl.training.tb import Logger
 
     d = cfg.driving
-    results = driving.closed_loop(model, int(d.episodes), int(d.seed), tuple(d.baselines))
+    results = driving.closed_loop(model, int(d.episodes), int(d.seed), tuple(d.baselines), progress=log.info)
     flat = {
         f"driving/{p}/{k}": v
         for p, res in results.items()
@@ -112,6 +98,7 @@ def drive(model, ds: LatticeDataset, cfg: DictConfig, run_dir: Path) -> dict:
     logger.scalars({k: float(v) for k, v in flat.items()}, 0)
     logger.figure("reward/per_feature", driving.reward_feature_figure(model, ds), 0)
     if d.record:
+        log.info("recording one episode of the learned policy")
         frames = driving.record_learned_episode(model, seed=int(d.seed))
         logger.video("driving/learned_episode", frames, 0)
         flat["driving/recorded_frames"] = int(len(frames))
@@ -120,8 +107,17 @@ def drive(model, ds: LatticeDataset, cfg: DictConfig, run_dir: Path) -> dict:
 
 
 @hydra.main(version_base="1.3", config_path=CONF_DIR, config_name="eval")
-def main(cfg: DictConfig) -> None:
-    run_eval(cfg)
+def _hydra_main(cfg: DictConfig) -> None:
+    try:
+        run_eval(cfg)
+    except ConfigError as e:
+        log.error("%s", e)
+        sys.exit(2)
+
+
+def main() -> None:
+    """Entry point of ``deep-irl-eval``."""
+    _hydra_main()
 
 
 if __name__ == "__main__":

@@ -1,6 +1,6 @@
 """A summary of every multirun: one table of each job's overrides and held-out metrics.
 
-``SweepSummary`` is a Hydra callback (registered in ``conf/hydra/default.yaml``): when a multirun
+``SweepSummary`` is a Hydra callback (registered in ``deep_irl/conf/hydra/default.yaml``): when a multirun
 ends (``-m``, any launcher: basic, joblib, submitit local / Slurm; any sweeper: basic, Optuna) it
 reads every job directory under ``hydra.sweep.dir`` and writes there
 
@@ -13,7 +13,7 @@ job (on Slurm: the submitting process, which waits for the array). ``summarize_s
 the same files after the fact, e.g. for a sweep whose submitting process was stopped, or while
 jobs are still running::
 
-    python -m deep_irl.training.sweeps outputs/multirun/train/navigation/2025-01-01_12-00-00
+    python -m deep_irl.app.sweeps outputs/multirun/train/navigation/2025-01-01_12-00-00
 
 A job is a directory below the sweep directory holding ``.hydra/overrides.yaml`` (Hydra's record
 of the job's overrides) or ``metrics.json`` (written by ``train()`` when the job finishes).
@@ -33,6 +33,8 @@ from typing import Any
 import yaml
 from hydra.experimental.callback import Callback
 from omegaconf import DictConfig, OmegaConf
+
+from deep_irl.files import atomic_write
 
 log = logging.getLogger("deep_irl.sweeps")
 
@@ -299,9 +301,8 @@ def to_markdown(summary: dict[str, Any]) -> str:
 
 
 def _write_atomic(path: Path, text: str) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(text)
-    tmp.replace(path)
+    with atomic_write(path) as tmp:
+        Path(tmp).write_text(text)
 
 
 # ---------------------------------------------------------------------- the Hydra callback
@@ -322,7 +323,7 @@ class SweepSummary(Callback):
                 OmegaConf.select(config, "hydra.sweeper.direction", default=None)
             )
             summary = summarize_sweep(sweep_dir, metric=metric, direction=direction, columns=self.columns)
-        except Exception:  # the jobs' results are on disk; `python -m deep_irl.training.sweeps` redoes this
+        except Exception:  # the jobs' results are on disk; `python -m deep_irl.app.sweeps` redoes this
             log.exception("could not write the sweep summary")
             return
         msg = f"sweep summary: {sweep_dir / SUMMARY_MD} ({summary['n_completed']}/{summary['n_jobs']} jobs completed)"
@@ -333,8 +334,8 @@ class SweepSummary(Callback):
 
 # ---------------------------------------------------------------------- CLI
 def main(argv: Sequence[str] | None = None) -> int:
-    """``python -m deep_irl.training.sweeps SWEEP_DIR``: (re)write and print a sweep's summary."""
-    parser = argparse.ArgumentParser(prog="python -m deep_irl.training.sweeps", description=main.__doc__)
+    """``python -m deep_irl.app.sweeps SWEEP_DIR``: (re)write and print a sweep's summary."""
+    parser = argparse.ArgumentParser(prog="python -m deep_irl.app.sweeps", description=main.__doc__)
     parser.add_argument("sweep_dir", help="a multirun's sweep directory (hydra.sweep.dir)")
     parser.add_argument(
         "--metric", help="metric that picks the best job (default: the jobs' optimized_metric)"

@@ -2,5 +2,5 @@
 defaults:
   - navigation
   - _self_
-path: data/highway.npz
+path: pkg://datasets/highway.npz
 split: [0.6, 0.2, 0.2]   # by episode (map_group): decisions of one episode stay together

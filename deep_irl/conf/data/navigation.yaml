@@ -1,5 +1,5 @@
 # Procedural outdoor navigation maps with goals (scripts/make_datasets.py, docs/worlds.md).
-path: data/navigation.npz
+path: pkg://datasets/navigation.npz   # a file shipped in the package; your own: data.path=my/data.npz (relative to the current directory)
 split: [0.6, 0.2, 0.2]   # train / val / test, by terrain (map_group)
 split_seed: 0
 demos_per_map: null      # keep at most this many demonstrations per training map (null: all)

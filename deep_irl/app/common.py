@@ -1,0 +1,165 @@
+"""What every deep-irl command shares: the path rule, the device, the data splits, one
+``problem_from_cfg``, and loading a trained model back from its checkpoint.
+
+The path rule (docs/training.md): a path a user types is relative to the current directory
+(Hydra's ``to_absolute_path``); ``pkg://REL`` names a file shipped inside the installed package
+(``pkg://datasets/navigation.npz`` is ``<site-packages>/deep_irl/datasets/navigation.npz``).
+"""
+
+from __future__ import annotations
+
+import os
+from importlib import resources
+from pathlib import Path
+
+import hydra
+import numpy as np
+import torch
+from omegaconf import DictConfig, OmegaConf
+
+from deep_irl.data import GridDataset, LatticeDataset, Problem, load_dataset
+from deep_irl.rewards import RewardNet
+from deep_irl.training.checkpoint import load_checkpoint, read_metadata
+
+PACKAGE_DIR = Path(str(resources.files("deep_irl")))
+CONF_DIR = str(PACKAGE_DIR / "conf")
+PKG_PREFIX = "pkg://"
+
+
+# ---------------------------------------------------------------------- paths
+def resolve_path(p: str | os.PathLike) -> Path:
+    """A user's path -> an absolute path: ``pkg://REL`` inside the package, ``~`` expanded, and
+    anything relative taken from the current directory (where the command was started)."""
+    s = os.fspath(p)
+    if s.startswith(PKG_PREFIX):
+        rel = s[len(PKG_PREFIX) :].lstrip("/")
+        target = PACKAGE_DIR / rel
+        if not target.exists():
+            shipped = sorted(
+                f"{PKG_PREFIX}datasets/{f.name}" for f in (PACKAGE_DIR / "datasets").glob("*.npz")
+            )
+            raise FileNotFoundError(f"{s}: no such file shipped with deep-irl; shipped datasets: {shipped}")
+        return target
+    q = Path(os.path.expanduser(s))
+    if q.is_absolute():
+        return q
+    from hydra.utils import to_absolute_path  # the directory the command started in, inside Hydra or not
+
+    return Path(to_absolute_path(str(q)))
+
+
+def canonical_path(p: str | os.PathLike) -> str:
+    """How a run records a path: ``pkg://`` names as they are, anything else absolute (so the
+    record stays valid when a later command runs from another folder)."""
+    s = os.fspath(p)
+    return s if s.startswith(PKG_PREFIX) else str(resolve_path(s))
+
+
+def display_path(p: str | os.PathLike) -> str:
+    """A path as a user would type it: relative to the current directory when below it."""
+    p = Path(p)
+    try:
+        return str(p.resolve().relative_to(Path.cwd().resolve()))
+    except ValueError:
+        return str(p)
+
+
+# ---------------------------------------------------------------------- device, splits, problems
+def resolve_device(name: str) -> torch.device:
+    """``cpu``, ``cuda``, ``cuda:N`` or ``auto`` (CUDA when available)."""
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    dev = torch.device(name)
+    if dev.type == "cuda" and not torch.cuda.is_available():
+        raise RuntimeError(f"device={name} but no CUDA device is available; use cpu or auto")
+    return dev
+
+
+def load_splits(cfg: DictConfig) -> tuple[GridDataset | LatticeDataset, ...]:
+    """The dataset's train / val / test parts (split by map or map group), optionally reduced."""
+    ds = load_dataset(resolve_path(cfg.data.path))
+    max_maps = cfg.data.get("max_maps")
+    if max_maps:
+        ds = ds.subset(range(min(int(max_maps), ds.n_maps)))
+    parts = ds.split(list(cfg.data.split), seed=int(cfg.data.split_seed))
+    train = parts[0]
+    per_map = cfg.data.get("demos_per_map")
+    if per_map:
+        train = limit_demos(train, int(per_map), seed=int(cfg.data.split_seed))
+    return (train, *parts[1:])
+
+
+def limit_demos(ds, per_map: int, seed: int):
+    """Keep the first ``per_map`` demonstrations of each map (in a seeded random order)."""
+    order = np.random.default_rng(seed).permutation(len(ds))
+    count: dict[int, int] = {}
+    keep = []
+    for j in order:
+        m = int(ds.traj_map[j])
+        if count.get(m, 0) < per_map:
+            count[m] = count.get(m, 0) + 1
+            keep.append(int(j))
+    keep.sort()
+    ds.trajectories = [ds.trajectories[j] for j in keep]
+    ds.traj_map = ds.traj_map[keep]
+    if ds.actions is not None:
+        ds.actions = [ds.actions[j] for j in keep]
+    return ds
+
+
+def problem_from_cfg(ds: GridDataset | LatticeDataset, cfg: DictConfig, device: torch.device) -> Problem:
+    """A dataset split as planner tensors, with the run's planner semantics."""
+    p = cfg.planner
+    return Problem(
+        ds,
+        horizon=p.horizon,
+        gamma=p.gamma,
+        device=device,
+        horizon_factor=float(p.get("horizon_factor", 1.0)),
+        reach_goal=bool(p.get("reach_goal", False)),
+        align=str(p.get("align", "end")),
+    )
+
+
+def world_gamma(cfg: DictConfig, dataset) -> float | None:
+    """The discount EVD is measured with: ``data.world_gamma``, else the dataset's own."""
+    g = cfg.data.get("world_gamma")
+    if g is None:
+        g = dataset.meta.get("gamma")
+    return None if g is None else float(g)
+
+
+def planner_kwargs(cfg: DictConfig) -> dict:
+    return {"method": cfg.planner.method, "compile": bool(cfg.planner.compile)}
+
+
+# ---------------------------------------------------------------------- trained models
+def checkpoint_path(ckpt: str | os.PathLike) -> Path:
+    """A run directory or a .safetensors file -> the checkpoint file."""
+    p = resolve_path(ckpt)
+    if p.is_dir():
+        p = p / "checkpoints" / "last.safetensors"
+    if not p.exists():
+        raise FileNotFoundError(f"{p}: no checkpoint (pass a run directory or a .safetensors file)")
+    return p
+
+
+def run_dir_of_checkpoint(path: Path) -> Path:
+    """``<run>/checkpoints/x.safetensors`` -> ``<run>``; a loose file -> its folder."""
+    return path.parent.parent if path.parent.name == "checkpoints" else path.parent
+
+
+def run_config(path: Path) -> DictConfig:
+    """The resolved config a checkpoint was trained with."""
+    return OmegaConf.create(read_metadata(path)["config"])
+
+
+def load_trained(
+    ckpt: str | os.PathLike, in_channels: int, device: str | torch.device = "cpu"
+) -> tuple[RewardNet, DictConfig]:
+    """Rebuild the reward network of a checkpoint and load its weights: (model in eval mode, run config)."""
+    path = checkpoint_path(ckpt)
+    cfg = run_config(path)
+    model = hydra.utils.instantiate(cfg.model, in_channels=in_channels)
+    load_checkpoint(path, model, restore_torch_rng=False)
+    return model.to(device).eval(), cfg

@@ -1,0 +1,126 @@
+"""``deep-irl-export``: a trained run -> an export folder for planners (Hydra app).
+
+    deep-irl-export ckpt=outputs/train/navigation/<run>        # -> <run>/export/
+    deep-irl-export ckpt=<run> out=exports/nav-v1               # -> ./exports/nav-v1/
+
+Writes ``reward.onnx``, ``weights.safetensors``, ``config.yaml`` and ``model_card.json``
+(:func:`deep_irl.export.export_model`); the card carries the run's data, the demonstrations it
+was trained on, its held-out metrics and the exact command that reproduces it.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import subprocess
+import sys
+from pathlib import Path
+
+import hydra
+from omegaconf import DictConfig, OmegaConf
+
+from deep_irl.app.common import (
+    CONF_DIR,
+    PACKAGE_DIR,
+    checkpoint_path,
+    display_path,
+    load_trained,
+    resolve_path,
+    run_dir_of_checkpoint,
+)
+from deep_irl.app.config import ConfigError
+from deep_irl.data import load_dataset
+from deep_irl.export.onnx_model import export_model, sha256
+from deep_irl.training.checkpoint import read_metadata
+
+log = logging.getLogger("deep_irl.export")
+
+
+def source_commit() -> str | None:
+    """The git commit of deep-irl's source tree, when it runs from a checkout (not when installed)."""
+    root = PACKAGE_DIR.parent
+    if not (root / "pyproject.toml").exists() or not (root / ".git").exists():
+        return None
+    try:
+        out = subprocess.run(
+            ["git", "rev-parse", "HEAD"], cwd=root, capture_output=True, text=True, timeout=5
+        )
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return out.stdout.strip() or None if out.returncode == 0 else None
+
+
+def run_export(cfg: DictConfig) -> dict:
+    """``deep-irl-export``: export ``cfg.ckpt`` to ``cfg.out`` and print what was written."""
+    card = export_run(cfg.ckpt, cfg.out, cfg.get("opset"))
+    out = Path(card["provenance"]["export_dir"])
+    onnx = card["onnx"]
+    print(
+        f"exported {card['model']['class']} ({card['input']['channels']} channels: {card['input']['feature_names']}; "
+        f"ONNX opset {onnx['opset']}, IR {onnx['ir_version']})"
+    )
+    for name in ("reward.onnx", "weights.safetensors", "config.yaml", "model_card.json"):
+        print(f"  {display_path(out / name)}")
+    return card
+
+
+def export_run(ckpt: str | Path, out: str | Path | None = None, opset: int | None = None) -> dict:
+    """Export a run (its directory or checkpoint) to ``out`` (default ``<run dir>/export``); returns
+    the model card."""
+    ckpt = checkpoint_path(ckpt)
+    meta = read_metadata(ckpt)
+    run_cfg = OmegaConf.create(meta["config"])
+    run_dir = run_dir_of_checkpoint(ckpt)
+    out = resolve_path(out) if out else run_dir / "export"
+    data_path = resolve_path(run_cfg.data.path)
+    ds = load_dataset(data_path)
+    model, _ = load_trained(ckpt, len(ds.feature_names))
+    extra = meta.get("extra", {})
+    metrics = {}
+    metrics_file = run_dir / "metrics.json"
+    if metrics_file.exists():
+        every = json.loads(metrics_file.read_text())["metrics"]
+        metrics = {k: v for k, v in every.items() if k.startswith(("val/", "test/")) and isinstance(v, float)}
+    trained_on = extra.get("trained_on", {})
+    training = {
+        "data": str(run_cfg.data.path),
+        "data_sha256": sha256(data_path),
+        "maps": ds.n_maps,
+        "demonstrations": len(ds),
+        "trained_on_maps": trained_on.get("train_maps"),
+        "trained_on_demonstrations": trained_on.get("train_demos"),
+        "split": list(run_cfg.data.split),
+        "algorithm": run_cfg.trainer.algorithm,
+        "objective": run_cfg.trainer.get("objective", "visitation"),
+        "planner": OmegaConf.to_container(run_cfg.planner, resolve=True),
+        "steps": meta.get("step"),
+        "metrics": metrics,
+    }
+    prov = extra.get("provenance", {})
+    provenance = {
+        "git_commit": source_commit(),
+        "reproduce": prov.get("reproduce", "unknown (checkpoint written before deep-irl recorded commands)"),
+        "overrides": prov.get("overrides"),
+        "checkpoint": str(ckpt),
+        "export_dir": str(out),
+    }
+    config = OmegaConf.to_container(run_cfg, resolve=True)
+    return export_model(model, ds, out, training=training, provenance=provenance, config=config, opset=opset)
+
+
+@hydra.main(version_base="1.3", config_path=CONF_DIR, config_name="export")
+def _hydra_main(cfg: DictConfig) -> None:
+    try:
+        run_export(cfg)
+    except (ConfigError, FileNotFoundError) as e:
+        log.error("%s", e)
+        sys.exit(2)
+
+
+def main() -> None:
+    """Entry point of ``deep-irl-export``."""
+    _hydra_main()
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,363 @@
+"""``deep-irl-train`` (Hydra) and :func:`train`, the same run from Python.
+
+One run: check the config, load the dataset and split it by map, build the reward network
+(normalisation fitted on the training maps), fit it (:mod:`deep_irl.training.loop`; or the
+apprenticeship baseline), then evaluate it on the held-out maps (:mod:`deep_irl.eval`).
+Everything of one run lands in one run directory, Hydra's (``hydra.run.dir=DIR``, default
+``outputs/train/<experiment>/seed<seed>_<time>`` under the current directory):
+``config.yaml`` (resolved), ``checkpoints/last.safetensors``, ``metrics.json``, TensorBoard
+events under ``tb/``. ``trainer.resume=true`` with the same ``hydra.run.dir`` continues from the
+checkpoint to the same result as an uninterrupted run.
+
+From a notebook::
+
+    import deep_irl
+    result = deep_irl.train(["experiment=objectworld", "trainer.steps=50"], run_dir="runs/ow")
+    result.metrics["test/evd"], result.model
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import shlex
+import sys
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+from datetime import datetime
+from pathlib import Path
+
+import hydra
+import numpy as np
+import torch
+from omegaconf import DictConfig, OmegaConf, open_dict
+
+from deep_irl.app.common import (
+    CONF_DIR,
+    canonical_path,
+    display_path,
+    load_splits,
+    planner_kwargs,
+    problem_from_cfg,
+    resolve_device,
+    world_gamma,
+)
+from deep_irl.app.config import TRAIN_RULES, ConfigError, check_config, check_data_choice
+from deep_irl.data import Problem
+from deep_irl.eval.evaluate import evaluate
+from deep_irl.files import atomic_write
+from deep_irl.rewards import RewardNet
+from deep_irl.training import distributed
+from deep_irl.training.apprenticeship import apprenticeship_learning
+from deep_irl.training.checkpoint import load_checkpoint, save_checkpoint
+from deep_irl.training.loop import FitSettings, fit_maxent
+from deep_irl.training.tb import Logger
+
+log = logging.getLogger("deep_irl.train")
+
+
+@dataclass
+class TrainResult:
+    """What a run returns: its metrics, the trained network, the problems it used, where it wrote."""
+
+    metrics: dict
+    model: RewardNet
+    problems: dict[str, Problem]
+    run_dir: Path
+    history: list
+
+
+def build_model(cfg: DictConfig, problem: Problem) -> RewardNet:
+    """The configured reward network, its feature normalisation fitted on ``problem``'s maps."""
+    model = hydra.utils.instantiate(cfg.model, in_channels=problem.n_channels)
+    model.fit_normalization(problem.features, problem.mdp.state_mask)
+    return model
+
+
+def fit_settings(cfg: DictConfig) -> FitSettings:
+    t = cfg.trainer
+    return FitSettings(
+        steps=int(t.steps),
+        batch_maps=int(t.batch_maps),
+        objective=str(t.get("objective", "visitation")),
+        reward_l2=float(t.get("reward_l2") or 0.0),
+        grad_clip=None if t.grad_clip is None else float(t.grad_clip),
+        eval_every=int(t.eval_every),
+        eval_paths=bool(t.get("eval_paths", False)),
+        log_every=int(t.log_every),
+        image_every=int(t.image_every),
+        image_maps=int(t.image_maps),
+        checkpoint_every=int(t.checkpoint_every),
+        planner=planner_kwargs(cfg),
+    )
+
+
+def reproduce_command(overrides: Sequence[str]) -> str:
+    """The command line that reruns a run: every override it was given."""
+    return " ".join(["deep-irl-train", *(shlex.quote(o) for o in overrides)])
+
+
+# ---------------------------------------------------------------------- the run
+def run(cfg: DictConfig, run_dir: str | Path, overrides: Sequence[str] = ()) -> TrainResult:
+    """Train one model as configured into ``run_dir``; ``overrides`` are recorded for the card."""
+    check_config(cfg, TRAIN_RULES)
+    with open_dict(cfg):
+        cfg.data.path = canonical_path(cfg.data.path)
+    job = distributed.from_env()
+    run_dir = Path(run_dir).resolve()
+    ckpt_dir = run_dir / "checkpoints"
+    last_ckpt = ckpt_dir / "last.safetensors"
+    resolved = OmegaConf.to_container(cfg, resolve=True)
+    provenance = {"overrides": list(overrides), "reproduce": reproduce_command(overrides)}
+    if job.is_main:
+        run_dir.mkdir(parents=True, exist_ok=True)
+        (run_dir / "config.yaml").write_text(OmegaConf.to_yaml(cfg, resolve=True))
+
+    # --- seeding (one block; batch sampling uses its own numpy Generator) ---
+    seed = int(cfg.seed)
+    torch.manual_seed(seed)
+    rng = np.random.default_rng(seed)
+    torch.set_num_threads(int(cfg.trainer.get("threads") or torch.get_num_threads()))
+
+    job, device = distributed.setup(resolve_device(cfg.trainer.device))
+    splits = dict(zip(("train", "val", "test"), load_splits(cfg), strict=False))
+    problems = {
+        name: problem_from_cfg(ds, cfg, device)
+        for name, ds in splits.items()
+        if ds.n_maps > 0 and len(ds) > 0
+    }
+    if "train" not in problems:
+        raise ConfigError(f"{cfg.data.path}: the training split holds no demonstrations; check data.split")
+    train_p = problems["train"]
+    model = build_model(cfg, train_p).to(device)
+    wg = world_gamma(cfg, splits["train"])
+    kw = planner_kwargs(cfg)
+    logger = Logger(str(run_dir / "tb") if cfg.logger.enabled and job.is_main else None)
+    tcfg = cfg.trainer
+    trained_on = {"train_maps": train_p.n_maps, "train_demos": len(train_p.demos)}
+    extra = {"provenance": provenance, "trained_on": trained_on}
+    log.info(
+        "run dir %s | %s | train %d maps / %d demos",
+        display_path(run_dir),
+        type(model).__name__,
+        train_p.n_maps,
+        len(train_p.demos),
+    )
+
+    def evaluate_on(net, problem: Problem, paths: bool = True) -> dict:
+        return evaluate(
+            net,
+            problem,
+            batch_size=int(tcfg.eval_batch_maps),
+            world_gamma=wg,
+            paths=paths,
+            planner_kwargs=kw,
+            success_tolerance=float(tcfg.success_tolerance),
+        )
+
+    history: list[dict] = []
+    t_start = time.perf_counter()
+    if tcfg.algorithm == "apprenticeship":
+        if job.enabled:
+            raise ConfigError("the apprenticeship baseline runs in one process; launch it without torchrun")
+        history = apprenticeship_learning(
+            model,
+            train_p,
+            planner=tcfg.apprenticeship.planner,
+            iterations=int(tcfg.apprenticeship.iterations),
+            tol=float(tcfg.apprenticeship.tol),
+            reward_norm=float(tcfg.apprenticeship.reward_norm),
+            plan_kwargs=kw,
+            log=logger.scalars,
+        )
+        step = len(history)
+        save_checkpoint(last_ckpt, model, None, config=resolved, step=step, rng=rng, extra=extra)
+    else:
+        optimizer = hydra.utils.instantiate(cfg.optim, params=model.parameters())
+        step = 0
+        if tcfg.resume and last_ckpt.exists():
+            meta = load_checkpoint(last_ckpt, model, optimizer, rng)
+            step = int(meta["step"])
+            history = meta["extra"].get("history", [])
+            log.info("resumed from %s at step %d", display_path(last_ckpt), step)
+        if job.enabled and int(tcfg.batch_maps) % job.world_size:
+            raise ConfigError(
+                f"trainer.batch_maps={tcfg.batch_maps} must be a multiple of the {job.world_size} processes "
+                "(equal shares make the averaged gradient the whole batch's)"
+            )
+
+        def checkpoint(at_step: int, hist: list) -> None:
+            save_checkpoint(
+                last_ckpt,
+                model,
+                optimizer,
+                config=resolved,
+                step=at_step,
+                rng=rng,
+                extra={**extra, "history": hist[-500:]},
+            )
+
+        val_p = problems.get("val")
+        step = fit_maxent(
+            distributed.wrap(model, job, device),
+            optimizer,
+            train_p,
+            fit_settings(cfg),
+            rng,
+            step=step,
+            history=history,
+            logger=logger,
+            validate=None
+            if val_p is None
+            else (lambda net, s, last: evaluate_on(net, val_p, last or bool(tcfg.eval_paths))),
+            image_problem=val_p or train_p,
+            checkpoint=checkpoint,
+            job=job,
+        )
+    train_seconds = time.perf_counter() - t_start
+    if not job.is_main:  # rank 0 evaluates and writes; the others are done
+        job.barrier()
+        job.close()
+        return TrainResult({"steps": step, "rank": job.rank}, model, problems, run_dir, history)
+
+    # --- final evaluation on the held-out maps (and the training maps, under their own tags) ---
+    metrics: dict = {"steps": step, "train_seconds": train_seconds, "run_dir": str(run_dir), **trained_on}
+    for name in ("val", "test"):
+        if name in problems:
+            metrics.update({f"{name}/{k}": v for k, v in evaluate_on(model, problems[name]).items()})
+    final_tb = {k: v for k, v in metrics.items() if isinstance(v, float) and "/" in k}
+    if tcfg.get("eval_train", True):
+        res = evaluate_on(model, train_p, paths=False)
+        metrics.update({f"train/{k}": v for k, v in res.items()})
+        # The per-step tags train/* hold batch figures; the final train-set evaluation has its own.
+        final_tb.update({f"final_train/{k}": v for k, v in res.items() if isinstance(v, float)})
+    logger.scalars(final_tb, step)
+    logger.hparams(_flat_hparams(cfg), {k: v for k, v in metrics.items() if k.startswith(("val/", "test/"))})
+    logger.close()
+    with atomic_write(run_dir / "metrics.json") as tmp:
+        Path(tmp).write_text(
+            json.dumps({"metrics": metrics, "history": history[-200:], **extra}, indent=2, default=float)
+        )
+    _print_summary(metrics, run_dir, last_ckpt, logger.log_dir)
+    job.barrier()
+    job.close()
+    return TrainResult(metrics, model, problems, run_dir, history)
+
+
+def _flat_hparams(cfg: DictConfig) -> dict:
+    flat = {}
+    for group in ("model", "optim", "planner", "trainer", "data"):
+        for k, v in OmegaConf.to_container(cfg[group], resolve=True).items():
+            if not isinstance(v, (dict, list)):
+                flat[f"{group}.{k}"] = v
+    flat["seed"] = cfg.seed
+    return flat
+
+
+def _print_summary(metrics: dict, run_dir: Path, ckpt: Path, tb_dir: str | None) -> None:
+    keys = [k for k in metrics if k.startswith("test/") and isinstance(metrics[k], float)]
+    if not keys:
+        keys = [k for k in metrics if k.startswith("val/") and isinstance(metrics[k], float)]
+    print("\nheld-out metrics:")
+    for k in keys:
+        print(f"  {k:28s} {metrics[k]:.4f}")
+    print(f"run directory:  {display_path(run_dir)}")
+    print(f"checkpoint:     {display_path(ckpt)}")
+    if tb_dir:
+        print(f"tensorboard:    tensorboard --logdir {display_path(tb_dir)}")
+
+
+# ---------------------------------------------------------------------- from Python
+def compose_config(
+    overrides: Sequence[str] = (), config_dir: str | Path | None = None, name: str = "train"
+) -> DictConfig:
+    """The config ``deep-irl-<name> OVERRIDES`` would run (``config_dir``: a user's config folder,
+    searched before the shipped one, like ``--config-dir``), checked; without the ``hydra`` node."""
+    from hydra import compose, initialize_config_dir
+    from hydra.core.global_hydra import GlobalHydra
+
+    overrides = list(overrides)
+    if config_dir is not None:
+        overrides.append(f"hydra.searchpath=[file://{Path(config_dir).resolve()}]")
+    GlobalHydra.instance().clear()
+    try:
+        with initialize_config_dir(config_dir=CONF_DIR, version_base="1.3"):
+            cfg = compose(config_name=name, overrides=overrides, return_hydra_config=True)
+    finally:
+        GlobalHydra.instance().clear()
+    if name == "train":
+        check_data_choice(overrides, dict(cfg.hydra.runtime.choices), CONF_DIR)
+    with open_dict(cfg):
+        del cfg["hydra"]
+    return cfg
+
+
+def train(
+    overrides: Sequence[str] = (), run_dir: str | Path | None = None, config_dir: str | Path | None = None
+) -> TrainResult:
+    """Run ``deep-irl-train OVERRIDES`` in this process, printing the same progress lines.
+
+    ``run_dir`` defaults to ``outputs/train/<experiment>/seed<seed>_<time>`` under the current
+    directory, as on the command line.
+    """
+    cfg = compose_config(overrides, config_dir)
+    if run_dir is None:
+        stamp = datetime.now().strftime("%Y-%m-%d_%H-%M-%S")
+        run_dir = Path(cfg.paths.output_dir) / cfg.task_name / cfg.experiment_name / f"seed{cfg.seed}_{stamp}"
+    _console_logging()
+    return run(cfg, run_dir, overrides)
+
+
+def _console_logging() -> None:
+    """Progress lines on the console, formatted as Hydra's, unless a console handler (the user's
+    ``logging.basicConfig``, or an earlier call) already shows them."""
+    logger = logging.getLogger("deep_irl")
+    consoles = [
+        h for lg in (logger, logging.getLogger()) for h in lg.handlers if type(h) is logging.StreamHandler
+    ]
+    if consoles:
+        return
+    h = logging.StreamHandler(sys.stdout)
+    h.setFormatter(logging.Formatter("[%(asctime)s][%(name)s][%(levelname)s] - %(message)s"))
+    logger.addHandler(h)
+    logger.setLevel(logging.INFO)
+
+
+# ---------------------------------------------------------------------- the command
+@hydra.main(version_base="1.3", config_path=CONF_DIR, config_name="train")
+def _hydra_main(cfg: DictConfig) -> float | None:
+    from hydra.core.hydra_config import HydraConfig
+
+    hc = HydraConfig.get()
+    overrides = list(hc.overrides.task)
+    try:
+        check_data_choice(overrides, dict(hc.runtime.choices), CONF_DIR)
+        job = distributed.from_env()
+        if job.enabled and not any(o.startswith("hydra.run.dir=") for o in hc.overrides.hydra):
+            raise ConfigError(
+                "data-parallel runs need one run directory for all processes: pass hydra.run.dir=<dir> "
+                "(the default name holds the time, which differs between processes)"
+            )
+        result = run(cfg, hc.runtime.output_dir, overrides)
+    except ConfigError as e:
+        log.error("%s", e)
+        sys.exit(2)
+    target = cfg.get("optimized_metric")
+    if not target:
+        return None
+    value = float(result.metrics.get(target, float("nan")))
+    if not math.isfinite(value):
+        # Optuna rejects NaN and then fails the whole study; a raised error is one failed trial.
+        raise ValueError(f"optimized_metric {target!r} is {value} for this run (diverged, or not computed)")
+    return value
+
+
+def main() -> None:
+    """Entry point of ``deep-irl-train``."""
+    _hydra_main()
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,219 @@
+"""The Deep MaxEnt IRL fitting loop, with plain arguments (no config, no paths).
+
+Each step samples ``batch_maps`` training maps, computes their rewards with the network and
+descends one of two objectives through it:
+
+* ``visitation``: :func:`deep_irl.planning.maxent_loss`, whose gradient with respect to the
+  reward is exactly D - D_E (expected minus expert visitations; no graph through the planner);
+* ``likelihood``: the exact negative log-likelihood of the demonstrated actions, by autograd
+  through log-space soft value iteration (needed when sampled visitations are no policy's, e.g.
+  with slip).
+
+The caller supplies what lies above training in the data flow as callables: ``validate`` (held-out
+metrics, from :mod:`deep_irl.eval`) and ``checkpoint`` (where and how to save). The loop is what
+``deep-irl-train`` runs and what a notebook can call directly.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+import torch
+
+from deep_irl.data import Problem
+from deep_irl.planning import demo_log_likelihood, expected_visitation, maxent_loss, soft_value_iteration
+from deep_irl.training import distributed
+from deep_irl.training.tb import Logger
+
+log = logging.getLogger("deep_irl.train")
+
+OBJECTIVES = ("visitation", "likelihood")
+
+
+@dataclass
+class FitSettings:
+    """How to fit (``deep_irl/conf/trainer/default.yaml`` documents each field)."""
+
+    steps: int
+    batch_maps: int
+    objective: str = "visitation"
+    reward_l2: float = 0.0
+    grad_clip: float | None = None
+    eval_every: int = 0
+    eval_paths: bool = False
+    log_every: int = 25
+    image_every: int = 0
+    image_maps: int = 3
+    checkpoint_every: int = 0
+    planner: dict = field(default_factory=dict)  # soft_value_iteration options (method, compile)
+
+    def __post_init__(self) -> None:
+        if self.objective not in OBJECTIVES:
+            raise ValueError(f"objective must be one of {OBJECTIVES}, got {self.objective!r}")
+
+
+# validate(net, step, final) -> {metric: value}; checkpoint(step, history) -> None
+Validate = Callable[[torch.nn.Module, int, bool], dict]
+Checkpoint = Callable[[int, list], None]
+
+
+def objective_step(
+    model: torch.nn.Module, batch, settings: FitSettings
+) -> tuple[torch.Tensor, torch.Tensor, dict]:
+    """(objective to descend, the IRL loss alone, details with ``plan`` and ``visitation``) of one batch."""
+    reward = model(batch.features)
+    if settings.objective == "visitation":
+        loss, details = maxent_loss(
+            batch.mdp,
+            reward,
+            batch.expert,
+            batch.starts,
+            reduction="mean",
+            return_details=True,
+            **batch.plan_kwargs,
+            **settings.planner,
+        )
+    else:  # the exact demonstration likelihood, by autograd through log-space soft VI
+        plan = soft_value_iteration(batch.mdp, reward, method="log", **batch.plan_kwargs)
+        ll = demo_log_likelihood(batch.mdp, reward, batch.demos, plan=plan, **batch.plan_kwargs)
+        w = batch.demos.weights(batch.size).to(ll.dtype)  # mean over each map's demonstrations
+        loss = -(ll * w).sum() / batch.size
+        with torch.no_grad():
+            details = {"plan": plan, "visitation": expected_visitation(batch.mdp, plan, batch.starts)}
+    objective = loss
+    if settings.reward_l2:
+        # MaxEnt IRL's loss is unbounded below when sampled expert visitations are not any
+        # policy's (stochastic dynamics): a small penalty on reward size keeps it bounded.
+        mask = (
+            batch.mdp.state_mask.unsqueeze(1)
+            if reward.ndim > batch.mdp.state_mask.ndim
+            else batch.mdp.state_mask
+        )
+        sq = (reward * mask).pow(2).flatten(1).sum(1) / mask.flatten(1).sum(1)
+        objective = loss + float(settings.reward_l2) * sq.mean()
+    return objective, loss, details
+
+
+def fit_maxent(
+    model: torch.nn.Module,
+    optimizer: torch.optim.Optimizer,
+    problem: Problem,
+    settings: FitSettings,
+    rng: np.random.Generator,
+    *,
+    step: int = 0,
+    history: list | None = None,
+    logger: Logger | None = None,
+    validate: Validate | None = None,
+    image_problem: Problem | None = None,
+    checkpoint: Checkpoint | None = None,
+    job: distributed.Dist | None = None,
+) -> int:
+    """Deep MaxEnt IRL steps from ``step`` until ``settings.steps``; returns the last step.
+
+    ``model`` may be DDP-wrapped (``job``): every rank samples the same maps (same ``rng``) and
+    plans its share; rank 0 alone validates, logs images, checkpoints and prints progress.
+    ``history`` (a list) receives one row per step: loss, visitation L1, gradient norm, and the
+    validation metrics at validation steps.
+    """
+    job = job or distributed.Dist()
+    logger = logger or Logger(None)
+    history = history if history is not None else []
+    net = distributed.unwrap(model)
+    n_steps = int(settings.steps)
+    batch_maps = min(int(settings.batch_maps), problem.n_maps)
+    t_last, s_last = time.perf_counter(), step
+    while step < n_steps:
+        idx = np.sort(rng.choice(problem.n_maps, size=batch_maps, replace=False))  # same on every rank
+        batch = problem.batch(job.share(idx))
+        t0 = time.perf_counter()
+        objective, loss, details = objective_step(model, batch, settings)
+        optimizer.zero_grad(set_to_none=True)
+        objective.backward()
+        clip = float(settings.grad_clip) if settings.grad_clip else math.inf
+        grad_norm = float(torch.nn.utils.clip_grad_norm_(model.parameters(), clip))
+        optimizer.step()
+        step += 1
+        dt = time.perf_counter() - t0
+        with torch.no_grad():
+            l1 = float((details["visitation"] - batch.expert).abs().flatten(1).sum(1).mean())
+        row = {"step": step, "loss": float(loss.detach()), "visitation_l1": l1, "grad_norm": grad_norm}
+        history.append(row)
+        logger.scalars(
+            {
+                f"losses/{settings.objective}": row["loss"],
+                "train/visitation_l1": l1,
+                "train/grad_norm": grad_norm,
+                "planner/iterations": float(details["plan"].iterations),
+                "planner/partition_form": float(details["plan"].method == "partition"),
+                "time/seconds_per_step": dt,
+            },
+            step,
+        )
+        if not job.is_main:
+            continue  # rank 0 evaluates, logs and checkpoints
+        last = step == n_steps
+        if validate is not None and settings.eval_every and (step % int(settings.eval_every) == 0 or last):
+            res = validate(net, step, last)
+            logger.scalars({f"val/{k}": v for k, v in res.items() if isinstance(v, float)}, step)
+            row.update({f"val/{k}": v for k, v in res.items()})
+        if (
+            image_problem is not None
+            and settings.image_every
+            and (step % int(settings.image_every) == 0 or last)
+        ):
+            log_map_images(net, image_problem, int(settings.image_maps), logger, step, settings.planner)
+        if (
+            checkpoint is not None
+            and settings.checkpoint_every
+            and (step % int(settings.checkpoint_every) == 0 or last)
+        ):
+            checkpoint(step, history)
+        if settings.log_every and (step % int(settings.log_every) == 0 or last):
+            now = time.perf_counter()
+            rate = (step - s_last) / max(now - t_last, 1e-9)
+            eta = (n_steps - step) / max(rate, 1e-9)
+            extra = "".join(
+                f" {k} {v:.4g}" for k, v in row.items() if k.startswith("val/") and isinstance(v, float)
+            )
+            log.info(
+                "step %d/%d loss %.4f visit-L1 %.3f |grad| %.3g %.2f steps/s eta %.0fs%s",
+                step,
+                n_steps,
+                row["loss"],
+                l1,
+                grad_norm,
+                rate,
+                eta,
+                extra,
+            )
+            t_last, s_last = now, step
+    return step
+
+
+@torch.no_grad()
+def log_map_images(model, problem: Problem, n: int, logger: Logger, step: int, planner: dict) -> None:
+    """Reward, value, expert and expected visitation maps of the first ``n`` maps with demonstrations."""
+    if logger.writer is None or problem.kind != "grid":
+        return
+    maps = sorted(set(problem.demos.batch.tolist()))[:n]
+    b = problem.batch(maps)
+    reward = model(b.features)
+    plan = soft_value_iteration(b.mdp, reward, **b.plan_kwargs, **planner)
+    D = expected_visitation(b.mdp, plan, b.starts)
+    v0 = plan.state_values(0) if b.horizon is not None else plan.values
+    v0 = v0.masked_fill(~torch.isfinite(v0), 0.0)
+    for i, m in enumerate(maps):
+        mask = b.mdp.state_mask[i].cpu().numpy()
+        for name, arr in (
+            ("reward", reward),
+            ("value", v0),
+            ("expert_visitation", b.expert),
+            ("expected_visitation", D),
+        ):
+            logger.image(f"maps/{m}/{name}", arr[i].cpu().numpy(), step, mask)
