@@ -18,6 +18,7 @@ import torch
 from omegaconf import DictConfig, OmegaConf
 
 from deep_irl.data import GridDataset, LatticeDataset, Problem, load_dataset
+from deep_irl.data.augment import augment
 from deep_irl.rewards import RewardNet
 from deep_irl.training.checkpoint import load_checkpoint, read_metadata
 
@@ -86,6 +87,13 @@ def load_splits(cfg: DictConfig) -> tuple[GridDataset | LatticeDataset, ...]:
     per_map = cfg.data.get("demos_per_map")
     if per_map:
         train = limit_demos(train, int(per_map), seed=int(cfg.data.split_seed))
+    group = cfg.data.get("augment") or "none"
+    if group != "none":
+        if not isinstance(train, GridDataset):
+            raise ValueError(
+                f"data.augment={group}: symmetry augmentation applies to grid maps, not lattices"
+            )
+        train = augment(train, group)  # the training maps only: held-out maps stay as recorded
     return (train, *parts[1:])
 
 

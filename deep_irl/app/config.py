@@ -122,6 +122,7 @@ TRAIN_RULES: dict[str, Rule] = {
     "data.demos_per_map": integer(1, nullable=True),
     "data.max_maps": integer(1, nullable=True),
     "data.world_gamma": number(0.0, 1.0, lo_open=True, nullable=True),
+    "data.augment": one_of("none", "flips", "d4"),
     "model.hidden": integer(1),
     "model.depth": integer(0),
     "model.head_depth": integer(0),

@@ -5,3 +5,5 @@ split_seed: 0
 demos_per_map: null      # keep at most this many demonstrations per training map (null: all)
 max_maps: null           # use only the first maps of the file (tests, debugging)
 world_gamma: null        # discount for EVD; null: the dataset's meta.gamma
+augment: none            # none | flips | d4: the training maps under the grid's symmetries (deep_irl/data/augment.py;
+                         # valid for 4/8-connected moves and features without a direction)
