@@ -136,3 +136,17 @@ def test_augment_keeps_map_groups_and_counts():
     assert augment(sub, "none") is sub
     with pytest.raises(ValueError, match="augmentation must be one of"):
         augment(sub, "rot45")
+
+
+def test_neighbour_channels_follow_the_transform():
+    """BinaryWorld's features name neighbours (blue_<dr>_<dc>): transforming the colour grid and
+    recomputing the features equals transforming the feature maps with their channels permuted."""
+    from deep_irl.data.augment import channel_offsets
+    from deep_irl.data.worlds.binaryworld import binaryworld_features, make_binaryworld
+
+    ds = make_binaryworld(n_maps=2, size=9, demos_per_map=3, seed=3)
+    assert channel_offsets(ds)[0] == (-1, -1) and channel_offsets(ds)[4] == (0, 0)
+    blue = ds.features[0][4] > 0.5  # the centre channel is the cell's own colour
+    for s in D4:
+        t = transform(ds, s)
+        assert np.array_equal(t.features[0], binaryworld_features(s.array(blue))), s

@@ -12,10 +12,16 @@ the MaxEnt model of the transformed map is the transformed model, because
 * the reward network sees transformed features, so the expert's reward, if it is a function of
   the cell's features, transforms with the map.
 
-When this does not hold (document it with your data): features that carry a direction (a slope
-along +x, a heading, "distance to the north wall"), anisotropic dynamics (a drift, a conveyor,
-one-way cells), or a move set that is not symmetric (e.g. a car's motion primitives). Then only
-the transforms that leave those unchanged are valid, or none.
+Features that name a neighbour (BinaryWorld's ``blue_<dr>_<dc>``: the colour of the cell at
+offset (dr, dc)) carry a direction: under g the channel of offset o must become the channel of
+offset g(o). A dataset declares such channels in ``meta["channel_offsets"]`` (one ``[dr, dc]``
+or ``null`` per channel); :func:`transform` then permutes them. Features named
+``<name>_<dr>_<dc>`` with signed integer offsets are recognised without the declaration.
+
+When the symmetry does not hold (document it with your data): other directional features (a
+slope along +x, a heading, "distance to the north wall"), anisotropic dynamics (a drift, a
+conveyor, one-way cells), or a move set that is not symmetric (e.g. a car's motion primitives).
+Then only the transforms that leave those unchanged are valid, or none.
 
 ``augment(ds, "d4")`` returns a dataset holding every map under every transform (8x the maps,
 ``map_group`` kept so that a split never separates a map from its copies). Augment the training
@@ -24,6 +30,7 @@ split only: held-out maps stay as recorded.
 
 from __future__ import annotations
 
+import re
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -88,9 +95,40 @@ def action_permutation(sym: Symmetry, moves: Sequence[tuple[int, int]]) -> np.nd
         raise ValueError(f"move set {list(moves)} is not closed under {sym.name}") from e
 
 
+def channel_offsets(ds: GridDataset) -> list[tuple[int, int] | None]:
+    """Per channel, the neighbour offset it describes (``meta["channel_offsets"]`` or names like
+    ``blue_-1_+1``), else None (a channel about the cell itself)."""
+    declared = ds.meta.get("channel_offsets")
+    if declared is not None:
+        return [None if o is None else (int(o[0]), int(o[1])) for o in declared]
+    out: list[tuple[int, int] | None] = []
+    for name in ds.feature_names:
+        m = re.fullmatch(r".+_([+-]?\d+)_([+-]?\d+)", name)
+        out.append((int(m.group(1)), int(m.group(2))) if m else None)
+    return out
+
+
+def channel_permutation(sym: Symmetry, offsets: Sequence[tuple[int, int] | None], where: str) -> np.ndarray:
+    """src[j] = the input channel that becomes output channel j under ``sym``."""
+    index = {o: i for i, o in enumerate(offsets) if o is not None}
+    src = np.arange(len(offsets))
+    for i, o in enumerate(offsets):
+        if o is None:
+            continue
+        target = index.get(sym.move(o))
+        if target is None:
+            raise ValueError(
+                f"{where}: channel {i} describes offset {o}, whose image {sym.move(o)} under {sym.name} has no "
+                "channel; add the missing offsets or do not augment this dataset"
+            )
+        src[target] = i
+    return src
+
+
 def transform(ds: GridDataset, sym: Symmetry) -> GridDataset:
     """``ds`` with every map, demonstration and action transformed by ``sym`` (validated)."""
     perm = action_permutation(sym, ds.moves)
+    chans = channel_permutation(sym, channel_offsets(ds), ds.source)
     shapes = [p.shape for p in ds.passable]
 
     def maps(xs):
@@ -102,7 +140,7 @@ def transform(ds: GridDataset, sym: Symmetry) -> GridDataset:
         acts = [np.asarray(a, dtype=np.int64) for a in ds.actions]
         actions = [np.where(a >= 0, perm[np.clip(a, 0, None)], a) for a in acts]
     return GridDataset(
-        features=maps(ds.features),
+        features=[sym.array(f)[chans] for f in ds.features],
         passable=maps(ds.passable),
         feature_names=list(ds.feature_names),
         trajectories=trajectories,
