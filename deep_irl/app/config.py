@@ -101,6 +101,12 @@ def split(v) -> str | None:
     return None
 
 
+def resume(v) -> str | None:
+    if v is True or v is False or v == "auto":
+        return None
+    return "true (continue from the run directory's checkpoint), false, or auto (resume when there is one)"
+
+
 def nonempty_str(v) -> str | None:
     return None if isinstance(v, str) and v.strip() else "a non-empty string"
 
@@ -122,6 +128,8 @@ TRAIN_RULES: dict[str, Rule] = {
     "data.demos_per_map": integer(1, nullable=True),
     "data.max_maps": integer(1, nullable=True),
     "data.world_gamma": number(0.0, 1.0, lo_open=True, nullable=True),
+    "data.incomplete": one_of("truncate", "drop", "error"),
+    "data.max_array_gb": number(0.0, lo_open=True),
     "model.hidden": integer(1),
     "model.depth": integer(0),
     "model.head_depth": integer(0),
@@ -148,7 +156,8 @@ TRAIN_RULES: dict[str, Rule] = {
     "trainer.image_every": integer(0),
     "trainer.image_maps": integer(0),
     "trainer.checkpoint_every": integer(0),
-    "trainer.resume": boolean,
+    "trainer.resume": resume,
+    "overwrite": boolean,
     "trainer.grad_clip": number(0.0, lo_open=True, nullable=True),
     "trainer.objective": one_of("visitation", "likelihood"),
     "trainer.reward_l2": number(0.0),

@@ -5,9 +5,11 @@ One run: check the config, load the dataset and split it by map, build the rewar
 apprenticeship baseline), then evaluate it on the held-out maps (:mod:`deep_irl.eval`).
 Everything of one run lands in one run directory, Hydra's (``hydra.run.dir=DIR``, default
 ``outputs/train/<experiment>/seed<seed>_<time>`` under the current directory):
-``config.yaml`` (resolved), ``checkpoints/last.safetensors``, ``metrics.json``, TensorBoard
-events under ``tb/``. ``trainer.resume=true`` with the same ``hydra.run.dir`` continues from the
-checkpoint to the same result as an uninterrupted run.
+``config.yaml`` (resolved), ``checkpoints/last.safetensors`` (and ``best.safetensors``, the
+lowest validation NLL so far), ``metrics.json``, TensorBoard events under ``tb/``, and
+``run.lock`` while it runs. ``trainer.resume=true`` with the same ``hydra.run.dir`` continues
+from the checkpoint to the same result as an uninterrupted run; a directory that holds a run is
+refused without ``trainer.resume`` or ``overwrite=true`` (:mod:`deep_irl.app.rundir`).
 
 From a notebook::
 
@@ -34,6 +36,7 @@ import numpy as np
 import torch
 from omegaconf import DictConfig, OmegaConf, open_dict
 
+from deep_irl.app import rundir
 from deep_irl.app.common import (
     CONF_DIR,
     canonical_path,
@@ -45,17 +48,20 @@ from deep_irl.app.common import (
     world_gamma,
 )
 from deep_irl.app.config import TRAIN_RULES, ConfigError, check_config, check_data_choice
-from deep_irl.data import Problem
+from deep_irl.data import DatasetError, Problem
 from deep_irl.eval.evaluate import evaluate
 from deep_irl.files import atomic_write
 from deep_irl.rewards import RewardNet
 from deep_irl.training import distributed
 from deep_irl.training.apprenticeship import apprenticeship_learning
-from deep_irl.training.checkpoint import load_checkpoint, save_checkpoint
-from deep_irl.training.loop import FitSettings, fit_maxent
+from deep_irl.training.checkpoint import CheckpointError, load_checkpoint, read_metadata, save_checkpoint
+from deep_irl.training.loop import FitSettings, TrainingDiverged, fit_maxent
 from deep_irl.training.tb import Logger
 
 log = logging.getLogger("deep_irl.train")
+
+EXIT_BAD_INPUT = 2  # a config value, the data, a checkpoint or the run directory: the message says which
+EXIT_DIVERGED = 3  # NaN/inf loss, gradient or weights: the checkpoints on disk are the last finite ones
 
 
 @dataclass
@@ -101,19 +107,44 @@ def reproduce_command(overrides: Sequence[str]) -> str:
 
 # ---------------------------------------------------------------------- the run
 def run(cfg: DictConfig, run_dir: str | Path, overrides: Sequence[str] = ()) -> TrainResult:
-    """Train one model as configured into ``run_dir``; ``overrides`` are recorded for the card."""
+    """Train one model as configured into ``run_dir``; ``overrides`` are recorded for the card.
+
+    Raises :class:`~deep_irl.app.config.ConfigError` (a bad value; :class:`~deep_irl.app.rundir.RunDirError`
+    for the run directory's rules), :class:`~deep_irl.data.DatasetError`,
+    :class:`~deep_irl.training.checkpoint.CheckpointError` and
+    :class:`~deep_irl.training.loop.TrainingDiverged` (checkpoints on disk stay the last finite ones).
+    """
     check_config(cfg, TRAIN_RULES)
     with open_dict(cfg):
         cfg.data.path = canonical_path(cfg.data.path)
     job = distributed.from_env()
     run_dir = Path(run_dir).resolve()
+    lock = rundir.RunLock(run_dir)
+    if job.is_main:
+        lock.acquire()  # one process per run directory (data-parallel: rank 0 holds it for the job)
+    try:
+        return _run_locked(cfg, run_dir, overrides, job)
+    finally:
+        lock.release()
+
+
+def _run_locked(cfg: DictConfig, run_dir: Path, overrides: Sequence[str], job) -> TrainResult:
     ckpt_dir = run_dir / "checkpoints"
     last_ckpt = ckpt_dir / "last.safetensors"
+    best_ckpt = ckpt_dir / "best.safetensors"
     resolved = OmegaConf.to_container(cfg, resolve=True)
     provenance = {"overrides": list(overrides), "reproduce": reproduce_command(overrides)}
+    resume = rundir.resume_mode(cfg.trainer.resume)
+    start = rundir.prepare(run_dir, resolved, resume, bool(cfg.get("overwrite", False)), job.is_main)
+    if start.checkpoint is not None and cfg.trainer.algorithm == "apprenticeship":
+        raise ConfigError(
+            f"{start.checkpoint}: the apprenticeship baseline does not resume (it runs in one go); "
+            "rerun it with overwrite=true or in another hydra.run.dir"
+        )
     if job.is_main:
         run_dir.mkdir(parents=True, exist_ok=True)
-        (run_dir / "config.yaml").write_text(OmegaConf.to_yaml(cfg, resolve=True))
+        with atomic_write(run_dir / "config.yaml") as tmp:
+            Path(tmp).write_text(OmegaConf.to_yaml(cfg, resolve=True))
 
     # --- seeding (one block; batch sampling uses its own numpy Generator) ---
     seed = int(cfg.seed)
@@ -136,7 +167,11 @@ def run(cfg: DictConfig, run_dir: str | Path, overrides: Sequence[str] = ()) -> 
     kw = planner_kwargs(cfg)
     logger = Logger(str(run_dir / "tb") if cfg.logger.enabled and job.is_main else None)
     tcfg = cfg.trainer
-    trained_on = {"train_maps": train_p.n_maps, "train_demos": len(train_p.demos)}
+    trained_on = {
+        "train_maps": train_p.n_maps,
+        "train_demos": len(train_p.demos),
+        "feature_names": train_p.feature_names,
+    }
     extra = {"provenance": provenance, "trained_on": trained_on}
     log.info(
         "run dir %s | %s | train %d maps / %d demos",
@@ -158,6 +193,7 @@ def run(cfg: DictConfig, run_dir: str | Path, overrides: Sequence[str] = ()) -> 
         )
 
     history: list[dict] = []
+    best = {"step": None, "val/nll": math.inf}
     t_start = time.perf_counter()
     if tcfg.algorithm == "apprenticeship":
         if job.enabled:
@@ -177,45 +213,68 @@ def run(cfg: DictConfig, run_dir: str | Path, overrides: Sequence[str] = ()) -> 
     else:
         optimizer = hydra.utils.instantiate(cfg.optim, params=model.parameters())
         step = 0
-        if tcfg.resume and last_ckpt.exists():
-            meta = load_checkpoint(last_ckpt, model, optimizer, rng)
+        if start.checkpoint is not None:
+            meta = load_checkpoint(start.checkpoint, model, optimizer, rng)
             step = int(meta["step"])
             history = meta["extra"].get("history", [])
-            log.info("resumed from %s at step %d", display_path(last_ckpt), step)
+            apply_learning_rate(optimizer, float(cfg.optim.lr), step)
+            if best_ckpt.exists():
+                best.update(read_metadata(best_ckpt)["extra"].get("best", {}))
+            log.info("resumed from %s at step %d", display_path(start.checkpoint), step)
         if job.enabled and int(tcfg.batch_maps) % job.world_size:
             raise ConfigError(
                 f"trainer.batch_maps={tcfg.batch_maps} must be a multiple of the {job.world_size} processes "
                 "(equal shares make the averaged gradient the whole batch's)"
             )
 
-        def checkpoint(at_step: int, hist: list) -> None:
+        def save(path: Path, at_step: int, hist: list) -> None:
             save_checkpoint(
-                last_ckpt,
+                path,
                 model,
                 optimizer,
                 config=resolved,
                 step=at_step,
                 rng=rng,
-                extra={**extra, "history": hist[-500:]},
+                extra={**extra, "history": hist[-500:], "best": dict(best)},
             )
 
         val_p = problems.get("val")
-        step = fit_maxent(
-            distributed.wrap(model, job, device),
-            optimizer,
-            train_p,
-            fit_settings(cfg),
-            rng,
-            step=step,
-            history=history,
-            logger=logger,
-            validate=None
-            if val_p is None
-            else (lambda net, s, last: evaluate_on(net, val_p, last or bool(tcfg.eval_paths))),
-            image_problem=val_p or train_p,
-            checkpoint=checkpoint,
-            job=job,
-        )
+
+        def validate(net, at_step: int, final: bool) -> dict:
+            res = evaluate_on(net, val_p, final or bool(tcfg.eval_paths))
+            nll = float(res.get("nll", math.nan))
+            if math.isfinite(nll) and nll < best["val/nll"]:
+                best.update({"step": at_step, "val/nll": nll})
+                save(best_ckpt, at_step, history)
+            elif not math.isfinite(nll):
+                log.warning("step %d: validation NLL is %s; best.safetensors is left as it was", at_step, nll)
+            return res
+
+        try:
+            step = fit_maxent(
+                distributed.wrap(model, job, device),
+                optimizer,
+                train_p,
+                fit_settings(cfg),
+                rng,
+                step=step,
+                history=history,
+                logger=logger,
+                validate=None if val_p is None else validate,
+                image_problem=val_p or train_p,
+                checkpoint=lambda s, h: save(last_ckpt, s, h),
+                job=job,
+            )
+        except TrainingDiverged as e:
+            logger.close()
+            raise TrainingDiverged(
+                f"{e} Kept: {_kept(last_ckpt, best_ckpt)}. Resume from there with a lower "
+                "learning rate: trainer.resume=true optim.lr=<smaller>.",
+                e.step,
+                e.loss,
+                e.grad_norm,
+                e.lr,
+            ) from None
     train_seconds = time.perf_counter() - t_start
     if not job.is_main:  # rank 0 evaluates and writes; the others are done
         job.barrier()
@@ -224,6 +283,8 @@ def run(cfg: DictConfig, run_dir: str | Path, overrides: Sequence[str] = ()) -> 
 
     # --- final evaluation on the held-out maps (and the training maps, under their own tags) ---
     metrics: dict = {"steps": step, "train_seconds": train_seconds, "run_dir": str(run_dir), **trained_on}
+    if best["step"] is not None:
+        metrics["best"] = {"step": best["step"], "val/nll": best["val/nll"], "checkpoint": str(best_ckpt)}
     for name in ("val", "test"):
         if name in problems:
             metrics.update({f"{name}/{k}": v for k, v in evaluate_on(model, problems[name]).items()})
@@ -244,6 +305,31 @@ def run(cfg: DictConfig, run_dir: str | Path, overrides: Sequence[str] = ()) -> 
     job.barrier()
     job.close()
     return TrainResult(metrics, model, problems, run_dir, history)
+
+
+def apply_learning_rate(optimizer: torch.optim.Optimizer, lr: float, step: int) -> None:
+    """Resume with the config's ``optim.lr``: the restored optimiser state carries the old one."""
+    old = {float(g["lr"]) for g in optimizer.param_groups}
+    if old != {lr}:
+        for g in optimizer.param_groups:
+            g["lr"] = lr
+        log.info(
+            "optim.lr %s -> %g from step %d (the checkpoint's learning rate is replaced)",
+            sorted(old),
+            lr,
+            step,
+        )
+
+
+def _kept(last: Path, best: Path) -> str:
+    out = []
+    for p in (last, best):
+        if p.exists():
+            meta = read_metadata(p)
+            b = meta["extra"].get("best", {})
+            nll = f", val/nll {b['val/nll']:.4g}" if p == best and b.get("step") is not None else ""
+            out.append(f"{display_path(p)} (step {meta['step']}{nll})")
+    return ", ".join(out) if out else "no checkpoint yet (the run diverged before its first one)"
 
 
 def _flat_hparams(cfg: DictConfig) -> dict:
@@ -341,9 +427,12 @@ def _hydra_main(cfg: DictConfig) -> float | None:
                 "(the default name holds the time, which differs between processes)"
             )
         result = run(cfg, hc.runtime.output_dir, overrides)
-    except ConfigError as e:
+    except (ConfigError, DatasetError, CheckpointError) as e:
         log.error("%s", e)
-        sys.exit(2)
+        sys.exit(EXIT_BAD_INPUT)
+    except TrainingDiverged as e:
+        log.error("%s", e)
+        sys.exit(EXIT_DIVERGED)
     target = cfg.get("optimized_metric")
     if not target:
         return None

@@ -21,5 +21,8 @@ defaults:
 task_name: train
 experiment_name: default
 seed: 0
+# A run directory that holds a run (a checkpoint or metrics.json) is refused unless the run is
+# resumed (trainer.resume=true|auto) or overwrite=true replaces it (docs/reliability.md).
+overwrite: false
 # The metric main() returns (for sweepers); null returns nothing.
 optimized_metric: null

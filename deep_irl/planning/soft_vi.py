@@ -25,6 +25,7 @@ import torch
 
 from deep_irl.mdp import GridMDP, TabularMDP
 from deep_irl.planning import grid_kernels as gk
+from deep_irl.planning.checks import check_reward
 
 MDPLike = GridMDP | TabularMDP
 Method = Literal["auto", "log", "partition"]
@@ -250,8 +251,12 @@ def soft_value_iteration(
         reach_goal: finite horizon only: trajectories must reach a terminal state by step T - 1
             (V_T = -inf instead of 0), i.e. the MaxEnt distribution over goal-reaching paths of
             goal-directed navigation (Ziebart et al. 2008). Needs terminal states.
+
+    Raises :class:`~deep_irl.planning.checks.RewardError` for a NaN/inf reward on a state the
+    planner uses (:mod:`deep_irl.planning.checks`).
     """
     reward = normalize_reward(mdp, reward)
+    check_reward(mdp, reward)
     if horizon is not None:
         horizon = int(horizon)
         if horizon < 1:

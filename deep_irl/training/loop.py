@@ -12,6 +12,11 @@ descends one of two objectives through it:
 The caller supplies what lies above training in the data flow as callables: ``validate`` (held-out
 metrics, from :mod:`deep_irl.eval`) and ``checkpoint`` (where and how to save). The loop is what
 ``deep-irl-train`` runs and what a notebook can call directly.
+
+Finite or stop: every step checks the loss and the gradient norm before the update, and the
+weights after it; on NaN/inf it raises :class:`TrainingDiverged` (naming the step, the loss and
+the learning rate) without updating or checkpointing, so the last checkpoint on disk stays the
+last finite one.
 """
 
 from __future__ import annotations
@@ -27,6 +32,7 @@ import torch
 
 from deep_irl.data import Problem
 from deep_irl.planning import demo_log_likelihood, expected_visitation, maxent_loss, soft_value_iteration
+from deep_irl.planning.checks import RewardError
 from deep_irl.training import distributed
 from deep_irl.training.tb import Logger
 
@@ -55,6 +61,49 @@ class FitSettings:
     def __post_init__(self) -> None:
         if self.objective not in OBJECTIVES:
             raise ValueError(f"objective must be one of {OBJECTIVES}, got {self.objective!r}")
+
+
+class TrainingDiverged(RuntimeError):
+    """The loss, the gradient or the weights became NaN/inf; the message names step, loss and lr."""
+
+    def __init__(self, message: str, step: int, loss: float, grad_norm: float, lr: float) -> None:
+        super().__init__(message)
+        self.step, self.loss, self.grad_norm, self.lr = step, loss, grad_norm, lr
+
+
+def _learning_rate(optimizer: torch.optim.Optimizer) -> float:
+    return float(optimizer.param_groups[0]["lr"])
+
+
+def check_finite_step(step: int, loss: float, grad_norm: float, optimizer: torch.optim.Optimizer) -> None:
+    """Raise :class:`TrainingDiverged` unless step ``step``'s loss and gradient norm are finite."""
+    if math.isfinite(loss) and math.isfinite(grad_norm):
+        return
+    lr = _learning_rate(optimizer)
+    raise TrainingDiverged(
+        f"training diverged at step {step}: loss {loss:.6g}, gradient norm {grad_norm:.6g}, learning rate "
+        f"{lr:.6g}; stopped before the update (the weights of step {step - 1} are the last ones). "
+        "Lower optim.lr or set trainer.grad_clip.",
+        step,
+        loss,
+        grad_norm,
+        lr,
+    )
+
+
+def check_finite_weights(step: int, model: torch.nn.Module, loss: float, optimizer) -> None:
+    """Raise :class:`TrainingDiverged` when the update of step ``step`` made a weight NaN/inf."""
+    bad = [n for n, p in model.named_parameters() if not bool(torch.isfinite(p).all())]
+    if bad:
+        lr = _learning_rate(optimizer)
+        raise TrainingDiverged(
+            f"training diverged at step {step}: the update made the weights {bad[:3]} NaN/inf (loss before "
+            f"the update {loss:.6g}, learning rate {lr:.6g}). Lower optim.lr or set trainer.grad_clip.",
+            step,
+            loss,
+            float("nan"),
+            lr,
+        )
 
 
 # validate(net, step, final) -> {metric: value}; checkpoint(step, history) -> None
@@ -119,7 +168,8 @@ def fit_maxent(
     ``model`` may be DDP-wrapped (``job``): every rank samples the same maps (same ``rng``) and
     plans its share; rank 0 alone validates, logs images, checkpoints and prints progress.
     ``history`` (a list) receives one row per step: loss, visitation L1, gradient norm, and the
-    validation metrics at validation steps.
+    validation metrics at validation steps. Raises :class:`TrainingDiverged` on a non-finite
+    loss, gradient or weight (before that step's update and checkpoint).
     """
     job = job or distributed.Dist()
     logger = logger or Logger(None)
@@ -132,17 +182,31 @@ def fit_maxent(
         idx = np.sort(rng.choice(problem.n_maps, size=batch_maps, replace=False))  # same on every rank
         batch = problem.batch(job.share(idx))
         t0 = time.perf_counter()
-        objective, loss, details = objective_step(model, batch, settings)
+        try:
+            objective, loss, details = objective_step(model, batch, settings)
+        except RewardError as e:  # the network's rewards are NaN/inf: the weights diverged
+            lr = _learning_rate(optimizer)
+            raise TrainingDiverged(
+                f"training diverged at step {step + 1}: the reward network's output is not finite ({e}); "
+                f"learning rate {lr:.6g}. Lower optim.lr or set trainer.grad_clip.",
+                step + 1,
+                math.nan,
+                math.nan,
+                lr,
+            ) from e
         optimizer.zero_grad(set_to_none=True)
         objective.backward()
         clip = float(settings.grad_clip) if settings.grad_clip else math.inf
         grad_norm = float(torch.nn.utils.clip_grad_norm_(model.parameters(), clip))
+        loss_value = float(loss.detach())
+        check_finite_step(step + 1, loss_value, grad_norm, optimizer)
         optimizer.step()
         step += 1
+        check_finite_weights(step, net, loss_value, optimizer)
         dt = time.perf_counter() - t0
         with torch.no_grad():
             l1 = float((details["visitation"] - batch.expert).abs().flatten(1).sum(1).mean())
-        row = {"step": step, "loss": float(loss.detach()), "visitation_l1": l1, "grad_norm": grad_norm}
+        row = {"step": step, "loss": loss_value, "visitation_l1": l1, "grad_norm": grad_norm}
         history.append(row)
         logger.scalars(
             {

@@ -5,3 +5,6 @@ split_seed: 0
 demos_per_map: null      # keep at most this many demonstrations per training map (null: all)
 max_maps: null           # use only the first maps of the file (tests, debugging)
 world_gamma: null        # discount for EVD; null: the dataset's meta.gamma
+incomplete: truncate     # demonstrations that stop before their map's goal (cut short): truncate (their
+                         # likelihood up to where they stop) | drop (leave them out) | error (docs/reliability.md)
+max_array_gb: 4          # refuse a dataset array larger than this, before reading it (a damaged or hostile header)

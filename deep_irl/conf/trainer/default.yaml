@@ -9,7 +9,8 @@ log_every: 25         # progress line every N steps
 image_every: 100      # TensorBoard map images every N steps
 image_maps: 3
 checkpoint_every: 100
-resume: false         # continue from <run dir>/checkpoints/last.safetensors
+resume: false         # true: continue from <run dir>/checkpoints/last.safetensors (an error if there is none);
+                      # auto: resume when it exists, else start; false: start (refused if the dir holds a run)
 grad_clip: null
 objective: visitation   # visitation: MaxEnt gradient D - D_E (fast, no graph) | likelihood: exact demo NLL by autograd
 reward_l2: 0.0         # penalty on the mean squared reward per map (keeps the loss bounded with stochastic dynamics)

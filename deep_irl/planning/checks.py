@@ -1,0 +1,53 @@
+"""Input checks at the planner's entry: a reward the recursion would turn into NaN is refused.
+
+One rule, in one place: every reward the planner *uses* must be finite. A state reward is used
+on every state (passable cell / lattice node), a state-action reward r(s, a) on every action
+that can be chosen in a non-terminal state. Entries the planner never reads (impassable cells,
+padding, unavailable actions) may hold anything: :func:`~deep_irl.planning.soft_vi.normalize_reward`
+zeroes them, so marking a cell impassable is *the* way to forbid it (not a -inf reward).
+A map with no state at all has nothing to plan and is refused too.
+"""
+
+from __future__ import annotations
+
+import torch
+
+
+class RewardError(ValueError):
+    """A reward given to the planner is not finite where the planner uses it."""
+
+
+def check_reward(mdp, reward: torch.Tensor) -> None:
+    """Raise :class:`RewardError` for a map without states or a non-finite used reward entry.
+
+    ``reward`` is (B, *state) or (B, A, *state), already shaped by ``normalize_reward``.
+    """
+    B = mdp.batch_size
+    has_state = mdp.state_mask.reshape(B, -1).any(1)
+    if not bool(has_state.all()):
+        b = int((~has_state).nonzero()[0])
+        raise RewardError(
+            f"map {b} of the batch has no passable cell (all obstacles): there is nothing to plan; "
+            "drop the map or fix its passable mask"
+        )
+    state_reward = reward.ndim == len(mdp.state_shape) + 1
+    if state_reward:
+        used = mdp.state_mask
+    else:
+        live = mdp.state_mask & ~mdp.terminal
+        used = mdp.available & live.unsqueeze(1)
+    bad = ~torch.isfinite(reward) & used
+    if not bool(bad.any()):
+        return
+    where = [int(i) for i in bad.nonzero()[0]]
+    value = float(reward[tuple(where)])
+    n = int(bad.sum())
+    if state_reward:
+        item = f"map {where[0]}, state {tuple(where[1:])}"
+    else:
+        item = f"map {where[0]}, action {where[1]}, state {tuple(where[2:])}"
+    raise RewardError(
+        f"soft_value_iteration: the reward is {value} at {item} ({n} non-finite entries in all); "
+        "rewards must be finite on every passable state (a diverged reward network gives NaN). "
+        "To forbid a cell, mark it impassable instead of giving it a -inf reward."
+    )
