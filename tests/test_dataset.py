@@ -164,7 +164,7 @@ def test_errors_name_the_file(tmp_path):
         GridDataset.load(tmp_path / "lat.npz")
     del z["traj_cells"]
     np.savez(path, **z)
-    with pytest.raises(DatasetError, match="missing keys \\['traj_cells'\\]"):
+    with pytest.raises(DatasetError, match="the array 'traj_cells' is missing"):
         load_dataset(path)
 
 

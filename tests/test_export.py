@@ -50,9 +50,9 @@ def test_onnx_equals_torch_on_several_map_sizes(grid_run, tmp_path):
     for shape in [(1, 6, 5, 5), (3, 6, 32, 32), (2, 6, 17, 41), (1, 6, 64, 48)]:
         x = rng.normal(size=shape).astype(np.float32) * 3
         ref = model(torch.from_numpy(x)).detach().numpy()
-        assert np.abs(exported.predict(x) - ref).max() < 1e-5, shape
+        assert np.abs(exported.predict(x, exported.feature_names) - ref).max() < 1e-5, shape
     # an unbatched map gives an unbatched reward
-    assert exported.predict(x[0]).shape == (64, 48)
+    assert exported.predict(x[0], strict=False).shape == (64, 48)
 
 
 def test_lattice_model_exports_with_a_dynamic_node_count(lattice_run, tmp_path):
@@ -62,7 +62,10 @@ def test_lattice_model_exports_with_a_dynamic_node_count(lattice_run, tmp_path):
     exported = load_reward_model(tmp_path / "export" / "reward.onnx")
     for nodes in (90, 120, 7):
         x = np.random.default_rng(nodes).random((2, 12, nodes)).astype(np.float32)
-        assert np.abs(exported.predict(x) - model(torch.from_numpy(x)).detach().numpy()).max() < 1e-5
+        assert (
+            np.abs(exported.predict(x, strict=False) - model(torch.from_numpy(x)).detach().numpy()).max()
+            < 1e-5
+        )
 
 
 def test_model_card_round_trips_and_says_what_a_consumer_needs(grid_run, tmp_path):
@@ -92,12 +95,12 @@ def test_loader_rejects_mismatched_features(grid_run, tmp_path):
     with pytest.raises(FeatureMismatchError, match="differ from the model card"):
         m.predict(np.zeros((6, 8, 8), np.float32), feature_names=["a", "b", "c", "d", "e", "f"])
     with pytest.raises(FeatureMismatchError, match="finite"):
-        m.predict(np.full((6, 8, 8), np.nan, np.float32))
+        m.predict(np.full((6, 8, 8), np.nan, np.float32), strict=False)
     with pytest.raises(FeatureMismatchError, match="must be"):
         m.predict(np.zeros((8, 8), np.float32))
     names = m.feature_names
     assert m.predict(np.zeros((6, 8, 8), np.float32), feature_names=names).shape == (8, 8)
-    cost = m.cost(np.zeros((6, 8, 8), np.float32), np.eye(8, dtype=bool))
+    cost = m.cost(np.zeros((6, 8, 8), np.float32), np.eye(8, dtype=bool), feature_names=names)
     assert np.isinf(cost[0, 1]) and np.all(cost[np.eye(8, dtype=bool)] > 0)
 
 
@@ -174,7 +177,7 @@ def test_export_library_takes_a_model_and_its_dataset(tmp_path):
     assert m.ir_version == lowest == card["onnx"]["ir_version"] == 8, (m.ir_version, list(m.opset_import))
     x = ds.features[0][None].astype(np.float32)
     ref = model(torch.from_numpy(x)).detach().numpy()
-    assert np.abs(load_reward_model(tmp_path / "lib").predict(x) - ref).max() < 1e-5
+    assert np.abs(load_reward_model(tmp_path / "lib").predict(x, ds.feature_names) - ref).max() < 1e-5
     assert not (tmp_path / "lib" / "config.yaml").exists()  # no config given, none written
 
 

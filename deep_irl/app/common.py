@@ -8,6 +8,7 @@ The path rule (docs/training.md): a path a user types is relative to the current
 
 from __future__ import annotations
 
+import logging
 import os
 from importlib import resources
 from pathlib import Path
@@ -17,9 +18,11 @@ import numpy as np
 import torch
 from omegaconf import DictConfig, OmegaConf
 
-from deep_irl.data import GridDataset, LatticeDataset, Problem, load_dataset
+from deep_irl.data import DatasetError, GridDataset, LatticeDataset, Problem, load_dataset
 from deep_irl.rewards import RewardNet
-from deep_irl.training.checkpoint import load_checkpoint, read_metadata
+from deep_irl.training.checkpoint import CheckpointError, load_checkpoint, read_metadata
+
+log = logging.getLogger("deep_irl")
 
 PACKAGE_DIR = Path(str(resources.files("deep_irl")))
 CONF_DIR = str(PACKAGE_DIR / "conf")
@@ -75,9 +78,58 @@ def resolve_device(name: str) -> torch.device:
     return dev
 
 
+def load_data(cfg: DictConfig) -> GridDataset | LatticeDataset:
+    """The run's dataset file (``data.path``), with ``data.incomplete`` applied (size limit
+    ``data.max_array_gb``)."""
+    gb = cfg.data.get("max_array_gb")
+    ds = load_dataset(resolve_path(cfg.data.path), None if gb is None else int(float(gb) * 2**30))
+    return apply_incomplete(ds, str(cfg.data.get("incomplete") or "truncate"))
+
+
+def apply_incomplete(ds, policy: str):
+    """Demonstrations that stop before their map's goal: counted and logged, then kept as
+    truncated paths (``truncate``), left out (``drop``) or refused (``error``)."""
+    if not isinstance(ds, GridDataset):
+        return ds
+    cut = ds.incomplete()
+    n = int(cut.sum())
+    if n == 0:
+        return ds
+    j = int(np.flatnonzero(cut)[0])
+    first = f"first: trajectory {j} on map {int(ds.traj_map[j])} ends at {tuple(int(x) for x in ds.trajectories[j][-1])}"
+    if policy == "error":
+        raise DatasetError(
+            f"{ds.source}: {n} of {len(ds)} demonstrations stop before their map's goal ({first}); "
+            "data.incomplete=error refuses them. Use data.incomplete=truncate (their likelihood up to where "
+            "they stop) or data.incomplete=drop (leave them out)."
+        )
+    if policy == "drop":
+        if n == len(ds):
+            raise DatasetError(
+                f"{ds.source}: every demonstration stops before its goal; data.incomplete=drop leaves none."
+            )
+        log.warning(
+            "%s: %d of %d demonstrations stop before their goal (%s): dropped (data.incomplete=drop)",
+            ds.source,
+            n,
+            len(ds),
+            first,
+        )
+        return ds.keep_trajectories(~cut)
+    log.warning(
+        "%s: %d of %d demonstrations stop before their goal (%s): used up to where they stop "
+        "(data.incomplete=truncate)",
+        ds.source,
+        n,
+        len(ds),
+        first,
+    )
+    return ds
+
+
 def load_splits(cfg: DictConfig) -> tuple[GridDataset | LatticeDataset, ...]:
     """The dataset's train / val / test parts (split by map or map group), optionally reduced."""
-    ds = load_dataset(resolve_path(cfg.data.path))
+    ds = load_data(cfg)
     max_maps = cfg.data.get("max_maps")
     if max_maps:
         ds = ds.subset(range(min(int(max_maps), ds.n_maps)))
@@ -155,11 +207,28 @@ def run_config(path: Path) -> DictConfig:
 
 
 def load_trained(
-    ckpt: str | os.PathLike, in_channels: int, device: str | torch.device = "cpu"
+    ckpt: str | os.PathLike,
+    in_channels: int,
+    device: str | torch.device = "cpu",
+    feature_names: list[str] | None = None,
 ) -> tuple[RewardNet, DictConfig]:
-    """Rebuild the reward network of a checkpoint and load its weights: (model in eval mode, run config)."""
+    """Rebuild the reward network of a checkpoint and load its weights: (model in eval mode, run config).
+
+    ``feature_names``: the channels of the data it will see; refused (CheckpointError) when they
+    differ from the ones it was trained on (checkpoints record them)."""
     path = checkpoint_path(ckpt)
-    cfg = run_config(path)
+    meta = read_metadata(path)
+    cfg = OmegaConf.create(meta["config"])
+    trained = (meta.get("extra") or {}).get("trained_on", {}).get("feature_names")
+    if feature_names is not None and trained is not None and list(feature_names) != list(trained):
+        raise CheckpointError(
+            f"{path}: trained on the feature channels {trained}, but the data has {list(feature_names)} "
+            "(same names in the same order are needed). Evaluate on data made like the training data."
+        )
+    if trained is not None and len(trained) != in_channels:
+        raise CheckpointError(
+            f"{path}: trained on {len(trained)} feature channels {trained}, the data has {in_channels}."
+        )
     model = hydra.utils.instantiate(cfg.model, in_channels=in_channels)
     load_checkpoint(path, model, restore_torch_rng=False)
     return model.to(device).eval(), cfg

@@ -22,9 +22,9 @@ from omegaconf import DictConfig
 
 from deep_irl.app.common import CONF_DIR, display_path, resolve_path
 from deep_irl.app.config import ConfigError
-from deep_irl.data import GridDataset, load_dataset
+from deep_irl.data import DatasetError, GridDataset, load_dataset
 from deep_irl.export.costmap import save_costmap
-from deep_irl.export.loader import RewardModel, load_reward_model
+from deep_irl.export.loader import FeatureMismatchError, ModelOutputError, RewardModel, load_reward_model
 from deep_irl.io.ros_map import load_ros_map, map_features
 
 log = logging.getLogger("deep_irl.costmap")
@@ -56,7 +56,7 @@ def map_inputs(
     """(features (C, H, W), passable, resolution m, origin (x, y), feature names) from cfg.features."""
     src = resolve_path(cfg.features)
     if src.suffix in (".yaml", ".yml"):
-        ros = load_ros_map(src)
+        ros = load_ros_map(src, cfg.get("max_pixels"))
         feats, passable, names, _ = map_features(ros, **extraction_settings(cfg, model))
         return feats, passable, ros.resolution, tuple(ros.origin_xy), names
     if src.suffix == ".npz":
@@ -74,15 +74,25 @@ def map_inputs(
             list(ds.feature_names),
         )
     if src.suffix == ".npy":
-        feats = np.load(src, allow_pickle=False)
+        feats = _load_npy(src, "features")
         passable = (
-            np.load(resolve_path(cfg.passable), allow_pickle=False)
+            _load_npy(resolve_path(cfg.passable), "passable")
             if cfg.get("passable")
             else np.ones(feats.shape[-2:], bool)
         )
         origin = tuple(cfg.origin) if cfg.get("origin") else (0.0, 0.0)
-        return feats, passable.astype(bool), float(cfg.get("resolution") or 1.0), origin, None
+        names = list(cfg.feature_names) if cfg.get("feature_names") else None
+        return feats, passable.astype(bool), float(cfg.get("resolution") or 1.0), origin, names
     raise ConfigError(f"{src}: features must be a ROS map .yaml, a dataset .npz or a (C, H, W) .npy")
+
+
+def _load_npy(path: Path, what: str) -> np.ndarray:
+    if not path.is_file():
+        raise ConfigError(f"{path}: the {what} .npy does not exist; check the path")
+    try:
+        return np.load(path, allow_pickle=False)
+    except (ValueError, OSError, EOFError) as e:
+        raise ConfigError(f"{path}: not a readable {what} .npy ({e}); save it with numpy.save") from e
 
 
 def default_out(cfg: DictConfig, export: Path) -> Path:
@@ -99,7 +109,7 @@ def run_costmap(cfg: DictConfig) -> dict:
     export = resolve_path(cfg.export)
     model = load_reward_model(export)
     feats, passable, resolution, origin, names = map_inputs(cfg, model)
-    cost = model.cost(feats, passable, feature_names=names)
+    cost = model.cost(feats, passable, feature_names=names, strict=bool(cfg.get("strict", True)))
     scaling = dict(model.card["reward_to_cost"])
     out = resolve_path(cfg.out) if cfg.out else default_out(cfg, export)
     info = save_costmap(out, cost, resolution, origin, scaling=scaling)
@@ -118,7 +128,7 @@ def run_costmap(cfg: DictConfig) -> dict:
 def _hydra_main(cfg: DictConfig) -> None:
     try:
         run_costmap(cfg)
-    except (ConfigError, FileNotFoundError) as e:
+    except (ConfigError, DatasetError, FeatureMismatchError, ModelOutputError, FileNotFoundError) as e:
         log.error("%s", e)
         sys.exit(2)
 

@@ -22,6 +22,7 @@ from deep_irl.app.common import (
     CONF_DIR,
     checkpoint_path,
     display_path,
+    load_data,
     load_splits,
     load_trained,
     planner_kwargs,
@@ -33,8 +34,10 @@ from deep_irl.app.common import (
     world_gamma,
 )
 from deep_irl.app.config import EVAL_RULES, ConfigError, check_config
-from deep_irl.data import LatticeDataset, load_dataset
+from deep_irl.data import DatasetError, LatticeDataset
 from deep_irl.eval.evaluate import evaluate
+from deep_irl.files import atomic_write
+from deep_irl.training.checkpoint import CheckpointError
 from deep_irl.training.tb import Logger
 
 log = logging.getLogger("deep_irl.eval")
@@ -49,14 +52,14 @@ def run_eval(cfg: DictConfig) -> dict:
     if cfg.data_path:
         run_cfg.data.path = str(resolve_path(cfg.data_path))
     if cfg.split == "all":
-        ds = load_dataset(resolve_path(run_cfg.data.path))
+        ds = load_data(run_cfg)
     else:
         parts = dict(zip(("train", "val", "test"), load_splits(run_cfg), strict=False))
         if cfg.split not in parts:
             raise ConfigError(f"deep-irl-eval: split={cfg.split} does not exist in this run's data.split")
         ds = parts[cfg.split]
     problem = problem_from_cfg(ds, run_cfg, device)
-    model, _ = load_trained(path, problem.n_channels, device)
+    model, _ = load_trained(path, problem.n_channels, device, feature_names=problem.feature_names)
     metrics = evaluate(
         model,
         problem,
@@ -71,8 +74,8 @@ def run_eval(cfg: DictConfig) -> dict:
     metrics["checkpoint"] = str(path)
     metrics["split"] = cfg.split
     out = resolve_path(cfg.out) if cfg.out else run_dir / f"eval_{cfg.split}.json"
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(metrics, indent=2))
+    with atomic_write(out) as tmp:
+        Path(tmp).write_text(json.dumps(metrics, indent=2))
     for k, v in metrics.items():
         print(f"{k:24s} {v:.4f}" if isinstance(v, float) else f"{k:24s} {v}")
     print(f"written to {display_path(out)}")
@@ -110,7 +113,7 @@ def drive(model, ds: LatticeDataset, cfg: DictConfig, run_dir: Path) -> dict:
 def _hydra_main(cfg: DictConfig) -> None:
     try:
         run_eval(cfg)
-    except ConfigError as e:
+    except (ConfigError, DatasetError, CheckpointError, FileNotFoundError) as e:
         log.error("%s", e)
         sys.exit(2)
 

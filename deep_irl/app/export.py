@@ -29,9 +29,9 @@ from deep_irl.app.common import (
     run_dir_of_checkpoint,
 )
 from deep_irl.app.config import ConfigError
-from deep_irl.data import load_dataset
-from deep_irl.export.onnx_model import export_model, sha256
-from deep_irl.training.checkpoint import read_metadata
+from deep_irl.data import DatasetError, load_dataset
+from deep_irl.export.onnx_model import ExportError, export_model, sha256
+from deep_irl.training.checkpoint import CheckpointError, read_metadata
 
 log = logging.getLogger("deep_irl.export")
 
@@ -74,12 +74,18 @@ def export_run(ckpt: str | Path, out: str | Path | None = None, opset: int | Non
     out = resolve_path(out) if out else run_dir / "export"
     data_path = resolve_path(run_cfg.data.path)
     ds = load_dataset(data_path)
-    model, _ = load_trained(ckpt, len(ds.feature_names))
+    model, _ = load_trained(ckpt, len(ds.feature_names), feature_names=ds.feature_names)
     extra = meta.get("extra", {})
     metrics = {}
     metrics_file = run_dir / "metrics.json"
     if metrics_file.exists():
-        every = json.loads(metrics_file.read_text())["metrics"]
+        try:
+            every = json.loads(metrics_file.read_text())["metrics"]
+        except (json.JSONDecodeError, KeyError, TypeError) as e:
+            raise ConfigError(
+                f"{metrics_file}: not a deep-irl metrics file ({type(e).__name__}: {e}); the card needs the "
+                "run's held-out metrics. Re-run deep-irl-eval, or move the damaged file away to export without them."
+            ) from e
         metrics = {k: v for k, v in every.items() if k.startswith(("val/", "test/")) and isinstance(v, float)}
     trained_on = extra.get("trained_on", {})
     training = {
@@ -112,7 +118,7 @@ def export_run(ckpt: str | Path, out: str | Path | None = None, opset: int | Non
 def _hydra_main(cfg: DictConfig) -> None:
     try:
         run_export(cfg)
-    except (ConfigError, FileNotFoundError) as e:
+    except (ConfigError, DatasetError, CheckpointError, ExportError, FileNotFoundError) as e:
         log.error("%s", e)
         sys.exit(2)
 

@@ -9,6 +9,9 @@ map_index: 0       # which map of a dataset
 passable: null     # with a .npy: an (H, W) bool .npy (default: all passable)
 resolution: null   # with a .npy: metres per cell (default 1)
 origin: null       # with a .npy: [x, y] of the lower-left corner (default [0, 0])
+feature_names: null  # with a .npy: its channel names in order (checked against the model card)
+strict: true       # with a .npy and no feature_names: refuse (false: trust that its channels are in the card's order)
+max_pixels: null   # ROS map images: refuse images larger than this before decoding (null: PIL's limit, 89478485)
 # With a ROS map: how features are extracted. null takes the model card's setting (what training
 # used: deep-irl-export records it), so leave them unset unless you know better.
 distance_clip: null      # clip obstacle distances (metres)

@@ -14,6 +14,7 @@ nothing is silently dropped. Both datasets convert to the planner's tensors
 
 from __future__ import annotations
 
+import dataclasses
 import os
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -21,15 +22,35 @@ from dataclasses import dataclass, field
 import numpy as np
 import torch
 
+from deep_irl.data.archive import Archive, DatasetError
 from deep_irl.files import atomic_write
 from deep_irl.mdp import MOVES_4, MOVES_8, GridMDP, TabularMDP, pad_maps
 from deep_irl.planning import Trajectories
 
 FORMAT_VERSION = 1
 
+# The arrays each kind of file may hold (anything else is refused: a misspelt optional array
+# would otherwise be dropped without a word).
+GRID_KEYS = {
+    "format_version", "kind", "feature_names", "feature_units", "map_shape", "features", "passable",
+    "goals", "true_reward", "cell_size", "origin", "connectivity", "invalid", "slip", "map_group",
+    "traj_map", "traj_offsets", "traj_cells", "action_offsets", "actions", "meta_json",
+}  # fmt: skip
+LATTICE_KEYS = {
+    "format_version", "kind", "node_features", "next_state", "available", "terminal", "feature_names",
+    "action_names", "true_reward", "map_group", "traj_map", "traj_offsets", "traj_nodes",
+    "action_offsets", "actions", "meta_json",
+}  # fmt: skip
 
-class DatasetError(ValueError):
-    """A dataset file or object is invalid; the message names the file, the item and the fix."""
+
+def _index_array(values, what: str, source: str) -> np.ndarray:
+    """Map indices as int64, refusing floats and bools (0.99999994 must not become map 0)."""
+    a = np.asarray(values)
+    if a.size and a.dtype.kind not in "iu":
+        raise DatasetError(
+            f"{source}: {what} has dtype {a.dtype}, expected integers. Store indices as integers."
+        )
+    return a.astype(np.int64).reshape(-1)
 
 
 @dataclass
@@ -76,8 +97,8 @@ class GridDataset:
     def __post_init__(self) -> None:
         n = len(self.features)
         if self.map_group is not None:
-            self.map_group = np.asarray(self.map_group, dtype=np.int64).reshape(-1)
-        self.traj_map = np.asarray(self.traj_map, dtype=np.int64).reshape(-1)
+            self.map_group = _index_array(self.map_group, "map_group", self.source)
+        self.traj_map = _index_array(self.traj_map, "traj_map", self.source)
         if self.cell_size is None:
             self.cell_size = np.ones(n)
         if self.origin is None:
@@ -129,6 +150,8 @@ class GridDataset:
         if len(self.passable) != n:
             self._fail(f"{len(self.passable)} passable masks for {n} maps", "Give one mask per map.")
         C = len(self.feature_names)
+        if C == 0:
+            self._fail("the dataset has no feature channels", "Give at least one feature channel.")
         if len(set(self.feature_names)) != C:
             self._fail(f"duplicate feature names {self.feature_names}", "Name each channel once.")
         if self.feature_units is not None and len(self.feature_units) != C:
@@ -195,6 +218,7 @@ class GridDataset:
             )
         for j in range(len(self.trajectories)):
             self._validate_trajectory(j)
+        self._validate_goal_reach()
 
     def _validate_trajectory(self, j: int) -> None:
         cells = self.trajectories[j]
@@ -259,6 +283,65 @@ class GridDataset:
                             "Fix the action or the cells.",
                         )
 
+    # ------------------------------------------------------------------ demonstrations cut short
+    def incomplete(self) -> np.ndarray:
+        """bool (n_traj,): the trajectory stops before a goal of its map (cut short: an e-stop, a
+        recording that ended early). False on maps without goals."""
+        out = np.zeros(len(self.trajectories), dtype=bool)
+        if self.goals is None:
+            return out
+        for j, cells in enumerate(self.trajectories):
+            g = self.goals[int(self.traj_map[j])]
+            r, c = (int(x) for x in cells[-1])
+            out[j] = g.any() and not g[r, c]
+        return out
+
+    def steps_left(self) -> np.ndarray:
+        """int (n_traj,): the fewest moves from each trajectory's last cell to a goal of its map
+        (0 for trajectories that end at a goal or on maps without goals; -1: no goal reachable)."""
+        out = np.zeros(len(self.trajectories), dtype=np.int64)
+        cut = np.flatnonzero(self.incomplete())
+        if cut.size == 0:
+            return out
+        from deep_irl.data.reach import steps_to_goal
+
+        maps = sorted({int(self.traj_map[j]) for j in cut})
+        dist = steps_to_goal(self.mdp(maps)).numpy()
+        pos = {m: k for k, m in enumerate(maps)}
+        for j in cut:
+            r, c = (int(x) for x in self.trajectories[j][-1])
+            out[j] = dist[pos[int(self.traj_map[j])], r, c]
+        return out
+
+    def _validate_goal_reach(self) -> None:
+        """A trajectory cut short must still be able to reach its map's goal (else no goal-conditioned
+        model gives it a probability: its start is walled off from the goal)."""
+        left = self.steps_left()
+        bad = np.flatnonzero(left < 0)
+        if bad.size:
+            j = int(bad[0])
+            m = int(self.traj_map[j])
+            start = tuple(int(x) for x in self.trajectories[j][0])
+            end = tuple(int(x) for x in self.trajectories[j][-1])
+            goal = tuple(int(x) for x in np.argwhere(self.goals[m])[0])
+            self._fail(
+                f"trajectory {j} on map {m} stops at {end} before its goal {goal}, and no passable way leads "
+                f"from it (or from its start {start}) to a goal: the start is walled off from the goal "
+                f"({bad.size} such trajectories)",
+                "Fix the map's passable mask or goal, or remove the trajectory.",
+            )
+
+    def keep_trajectories(self, keep: np.ndarray) -> GridDataset:
+        """The same maps with only the trajectories where ``keep`` (bool (n_traj,)) is True."""
+        idx = np.flatnonzero(np.asarray(keep, dtype=bool))
+        return dataclasses.replace(
+            self,
+            trajectories=[self.trajectories[j] for j in idx],
+            traj_map=self.traj_map[idx],
+            actions=None if self.actions is None else [self.actions[j] for j in idx],
+            meta=dict(self.meta),
+        )
+
     # ------------------------------------------------------------------ subsets
     def subset(self, map_indices: Sequence[int]) -> GridDataset:
         """The maps ``map_indices`` (in that order) and their trajectories, re-indexed."""
@@ -289,7 +372,11 @@ class GridDataset:
     def split(self, fractions: Sequence[float] = (0.7, 0.15, 0.15), seed: int = 0) -> tuple[GridDataset, ...]:
         """Split *by map* (no map is shared between parts), shuffled with ``seed``; with
         ``map_group``, by group (maps of one group stay on one side)."""
-        return tuple(self.subset(ix) for ix in _group_split(self.n_maps, self.map_group, fractions, seed))
+        return tuple(self.subset(ix) for ix in self.split_maps(fractions, seed))
+
+    def split_maps(self, fractions: Sequence[float] = (0.7, 0.15, 0.15), seed: int = 0) -> list[list[int]]:
+        """The map indices of each part of :meth:`split` (same fractions and seed, same parts)."""
+        return _group_split(self.n_maps, self.map_group, fractions, seed)
 
     # ------------------------------------------------------------------ tensors for the planner
     def mdp(self, map_indices: Sequence[int] | None = None, device: str | torch.device = "cpu") -> GridMDP:
@@ -387,53 +474,76 @@ class GridDataset:
         atomic_savez(path, arrays)
 
     @classmethod
-    def load(cls, path: str | os.PathLike) -> GridDataset:
-        """Read and validate a dataset written by :meth:`save`."""
-        z = _open(path)
-        name = str(path)
-        _check_header(z, name, "grid")
-        need = [
-            "feature_names",
-            "map_shape",
-            "features",
-            "passable",
-            "traj_map",
-            "traj_offsets",
-            "traj_cells",
-        ]
-        _require(z, name, need)
-        shapes = z["map_shape"]
-        n = len(shapes)
-        crop = lambda a, i: a[..., : shapes[i][0], : shapes[i][1]]  # noqa: E731
-        feats, pas = z["features"], z["passable"]
-        if feats.ndim != 4 or pas.ndim != 3 or len(feats) != n or len(pas) != n:
-            raise DatasetError(
-                f"{name}: features {feats.shape} / passable {pas.shape} do not hold {n} maps. "
-                "Re-create the file with GridDataset.save."
+    def load(cls, path: str | os.PathLike, max_array_bytes: int | None = None) -> GridDataset:
+        """Read and validate a dataset written by :meth:`save`: every array's dtype kind, shape and
+        range is checked (before its data is read where the header tells), then :meth:`validate`."""
+        with Archive(path, max_array_bytes) as a:
+            name = a.path
+            _check_header(a, "grid", GRID_KEYS)
+            names = a.strings("feature_names")
+            C = len(names)
+            shapes = a.array("map_shape", "iu", ndim=2, fix="Give (H, W) of each map as integers.")
+            n = len(shapes)
+            if shapes.shape[1:] != (2,):
+                a.fail(f"map_shape has shape {shapes.shape}, expected (N, 2)", "Give (H, W) of each map.")
+            feats = a.array("features", "f", ndim=4, fix="Store features as float32 (N, C, H, W).")
+            if feats.shape[:2] != (n, C):
+                a.fail(
+                    f"features have shape {feats.shape}, expected ({n}, {C}, H, W) for {n} maps of {C} "
+                    f"channels {names}",
+                    "Store one (C, H, W) block per map, channels in feature_names order.",
+                )
+            H, W = feats.shape[2:]
+            grid = lambda key, kinds: _grid_array(a, key, kinds, (n, H, W))  # noqa: E731
+            pas = grid("passable", "b")
+            bad = np.flatnonzero(
+                (shapes[:, 0] < 1) | (shapes[:, 0] > H) | (shapes[:, 1] < 1) | (shapes[:, 1] > W)
             )
-        if pas.dtype != bool:
-            raise DatasetError(f"{name}: passable has dtype {pas.dtype}, expected bool. Re-create the file.")
-        trajs = _unpack(z["traj_offsets"], z["traj_cells"])
-        actions = None
-        if "actions" in z:
-            actions = _unpack(z["action_offsets"], z["actions"])
+            if bad.size:
+                i = int(bad[0])
+                a.fail(
+                    f"map_shape[{i}] = {tuple(int(x) for x in shapes[i])} is outside 1..{H} x 1..{W} "
+                    "(the padded arrays' size)",
+                    "Give each map's true (H, W); negative or oversized shapes would crop or misread it.",
+                )
+            goals = grid("goals", "b") if "goals" in a else None
+            true_r = grid("true_reward", "f") if "true_reward" in a else None
+            per_map = lambda key, kinds, shape: _checked(a, key, kinds, shape) if key in a else None  # noqa: E731
+            cell_size = per_map("cell_size", "fiu", (n,))
+            origin = per_map("origin", "fiu", (n, 2))
+            map_group = per_map("map_group", "iu", (n,))
+            units = a.strings("feature_units", C) if "feature_units" in a else None
+            connectivity = a.scalar("connectivity", "iu") if "connectivity" in a else 8
+            invalid = a.scalar("invalid", "U") if "invalid" in a else "mask"
+            slip = a.scalar("slip", "fiu") if "slip" in a else 0.0
+            traj_map = a.array("traj_map", "iu", ndim=1, fix="Store map indices as integers.")
+            cells = a.array("traj_cells", "iu", ndim=2, fix="Store cells as integer (row, col).")
+            if cells.shape[1:] != (2,):
+                a.fail(
+                    f"traj_cells has shape {cells.shape}, expected (total, 2) (row, col)",
+                    "Re-create the file.",
+                )
+            offsets = a.offsets("traj_offsets", "traj_cells", len(traj_map), len(cells))
+            actions = _load_actions(a, len(traj_map))
+            meta = a.json("meta_json") if "meta_json" in a else {}
+        crop = lambda arr, i: arr[..., : shapes[i][0], : shapes[i][1]]  # noqa: E731
         return cls(
             features=[crop(feats[i], i) for i in range(n)],
             passable=[crop(pas[i], i) for i in range(n)],
-            feature_names=[str(s) for s in z["feature_names"]],
-            trajectories=trajs,
-            traj_map=z["traj_map"],
+            feature_names=names,
+            trajectories=_unpack(offsets, cells),
+            traj_map=traj_map,
             actions=actions,
-            goals=[crop(z["goals"][i], i) for i in range(n)] if "goals" in z else None,
-            true_reward=[crop(z["true_reward"][i], i) for i in range(n)] if "true_reward" in z else None,
-            cell_size=z["cell_size"] if "cell_size" in z else None,
-            origin=z["origin"] if "origin" in z else None,
-            connectivity=int(z["connectivity"]) if "connectivity" in z else 8,
-            invalid=str(z["invalid"]) if "invalid" in z else "mask",
-            slip=float(z["slip"]) if "slip" in z else 0.0,
-            feature_units=[str(s) for s in z["feature_units"]] if "feature_units" in z else None,
-            map_group=z["map_group"] if "map_group" in z else None,
-            meta=_json_loads(str(z["meta_json"])) if "meta_json" in z else {},
+            goals=None if goals is None else [crop(goals[i], i) for i in range(n)],
+            true_reward=None if true_r is None else [crop(true_r[i], i) for i in range(n)],
+            cell_size=cell_size,
+            origin=origin,
+            connectivity=int(connectivity),
+            invalid=str(invalid),
+            slip=float(slip),
+            feature_units=units,
+            map_group=map_group,
+            meta=meta,
             source=name,
         )
 
@@ -475,9 +585,9 @@ class LatticeDataset:
     source: str = "<memory>"
 
     def __post_init__(self) -> None:
-        self.traj_map = np.asarray(self.traj_map, dtype=np.int64).reshape(-1)
+        self.traj_map = _index_array(self.traj_map, "traj_map", self.source)
         if self.map_group is not None:
-            self.map_group = np.asarray(self.map_group, dtype=np.int64).reshape(-1)
+            self.map_group = _index_array(self.map_group, "map_group", self.source)
         self.validate()
 
     @property
@@ -501,6 +611,8 @@ class LatticeDataset:
         if nf.ndim != 3 or nf.shape[0] == 0:
             self._fail(f"node_features have shape {nf.shape}, expected (N, S, F) with N > 0", "Fix them.")
         N, S, F = nf.shape
+        if F == 0:
+            self._fail("the lattices have no node features", "Give at least one feature per node.")
         if len(self.feature_names) != F:
             self._fail(f"{len(self.feature_names)} feature names for {F} features", "Name each feature.")
         if not np.issubdtype(nf.dtype, np.floating) or not np.all(np.isfinite(nf)):
@@ -521,8 +633,18 @@ class LatticeDataset:
         if np.any(~te & ~av.any(-1)):
             i, s = np.argwhere(~te & ~av.any(-1))[0]
             self._fail(f"lattice {i}: node {s} is not terminal but has no available action", "Fix it.")
-        if self.true_reward is not None and (self.true_reward.shape != (N, S)):
-            self._fail(f"true_reward must be (N, S) = {(N, S)}", "Fix it.")
+        if self.true_reward is not None:
+            tr = np.asarray(self.true_reward)
+            if tr.shape != (N, S) or not np.issubdtype(tr.dtype, np.floating):
+                self._fail(
+                    f"true_reward must be float (N, S) = {(N, S)}, got {tr.dtype} {tr.shape}", "Fix it."
+                )
+            if not np.all(np.isfinite(tr)):
+                i, s_ = np.argwhere(~np.isfinite(tr))[0]
+                self._fail(
+                    f"lattice {i}: true_reward is {tr[i, s_]} at node {s_}",
+                    "Replace NaN/inf rewards before saving (the same rule as grid datasets).",
+                )
         if self.action_names is not None and len(self.action_names) != A:
             self._fail(f"{len(self.action_names)} action names for {A} actions", "Fix it.")
         if len(self.trajectories) == 0:
@@ -659,54 +781,65 @@ class LatticeDataset:
         atomic_savez(path, arrays)
 
     @classmethod
-    def load(cls, path: str | os.PathLike) -> LatticeDataset:
-        z = _open(path)
-        name = str(path)
-        _check_header(z, name, "lattice")
-        _require(
-            z,
-            name,
-            [
-                "node_features",
-                "next_state",
-                "available",
-                "terminal",
-                "feature_names",
-                "traj_map",
-                "traj_offsets",
-                "traj_nodes",
-            ],
-        )
-        trajs = _unpack(z["traj_offsets"], z["traj_nodes"])
-        actions = None
-        if "actions" in z:
-            actions = _unpack(z["action_offsets"], z["actions"])
+    def load(cls, path: str | os.PathLike, max_array_bytes: int | None = None) -> LatticeDataset:
+        """Read and validate a lattice dataset: dtype kinds, shapes and offsets, then :meth:`validate`."""
+        with Archive(path, max_array_bytes) as a:
+            name = a.path
+            _check_header(a, "lattice", LATTICE_KEYS, extra_prefix="extra_")
+            nf = a.array("node_features", "f", ndim=3, fix="Store node features as float32 (N, S, F).")
+            N, S, F = nf.shape
+            names = a.strings("feature_names", F)
+            ns = a.array("next_state", "iu", ndim=3, fix="Store successor indices as integers (N, S, A).")
+            if ns.shape[:2] != (N, S):
+                a.fail(f"next_state has shape {ns.shape}, expected ({N}, {S}, A)", "Re-create the file.")
+            A = ns.shape[2]
+            available = _checked(a, "available", "b", (N, S, A))
+            terminal = _checked(a, "terminal", "b", (N, S))
+            true_r = _checked(a, "true_reward", "f", (N, S)) if "true_reward" in a else None
+            action_names = a.strings("action_names", A) if "action_names" in a else None
+            map_group = _checked(a, "map_group", "iu", (N,)) if "map_group" in a else None
+            traj_map = a.array("traj_map", "iu", ndim=1, fix="Store lattice indices as integers.")
+            nodes = a.array("traj_nodes", "iu", ndim=1, fix="Store node indices as integers.")
+            offsets = a.offsets("traj_offsets", "traj_nodes", len(traj_map), len(nodes))
+            actions = _load_actions(a, len(traj_map))
+            extras = {}
+            for k in a.keys:
+                if k.startswith("extra_"):
+                    arr = a.array(k, "biufUS")
+                    if arr.shape[:1] != (N,):
+                        a.fail(
+                            f"{k!r} has shape {arr.shape}, expected ({N}, ...): one row per lattice",
+                            "Fix it.",
+                        )
+                    extras[k[len("extra_") :]] = arr
+            meta = a.json("meta_json") if "meta_json" in a else {}
         return cls(
-            node_features=z["node_features"],
-            next_state=z["next_state"],
-            available=z["available"],
-            terminal=z["terminal"],
-            feature_names=[str(s) for s in z["feature_names"]],
-            trajectories=trajs,
-            traj_map=z["traj_map"],
+            node_features=nf,
+            next_state=ns,
+            available=available,
+            terminal=terminal,
+            feature_names=names,
+            trajectories=_unpack(offsets, nodes),
+            traj_map=traj_map,
             actions=actions,
-            true_reward=z["true_reward"] if "true_reward" in z else None,
-            action_names=[str(s) for s in z["action_names"]] if "action_names" in z else None,
-            extras={k[len("extra_") :]: z[k] for k in z.files if k.startswith("extra_")},
-            map_group=z["map_group"] if "map_group" in z else None,
-            meta=_json_loads(str(z["meta_json"])) if "meta_json" in z else {},
+            true_reward=true_r,
+            action_names=action_names,
+            extras=extras,
+            map_group=map_group,
+            meta=meta,
             source=name,
         )
 
 
-def load_dataset(path: str | os.PathLike) -> GridDataset | LatticeDataset:
-    """Load either kind of dataset, by the file's ``kind``."""
-    z = _open(path)
-    kind = str(z["kind"]) if "kind" in z else "?"
+def load_dataset(path: str | os.PathLike, max_array_bytes: int | None = None) -> GridDataset | LatticeDataset:
+    """Load either kind of dataset, by the file's ``kind``. ``max_array_bytes``: refuse any array
+    declared larger than this before reading it (default 4 GiB, :data:`~deep_irl.data.archive.MAX_ARRAY_BYTES`)."""
+    with Archive(path, max_array_bytes) as a:
+        kind = a.scalar("kind", "US") if "kind" in a else "?"
     if kind == "grid":
-        return GridDataset.load(path)
+        return GridDataset.load(path, max_array_bytes)
     if kind == "lattice":
-        return LatticeDataset.load(path)
+        return LatticeDataset.load(path, max_array_bytes)
     raise DatasetError(f"{path}: unknown dataset kind {kind!r}. Expected 'grid' or 'lattice'.")
 
 
@@ -764,44 +897,62 @@ def atomic_savez(path: str | os.PathLike, arrays: dict) -> None:
         np.savez_compressed(f, **arrays)
 
 
-def _open(path) -> np.lib.npyio.NpzFile:
-    if not os.path.exists(path):
-        raise DatasetError(
-            f"{path}: no such file. Create it with a scripts/make_*.py script or check the path."
-        )
-    try:
-        return np.load(path, allow_pickle=False)
-    except Exception as e:  # zipfile / format errors
-        raise DatasetError(f"{path}: not a readable .npz dataset ({e}). Re-create the file.") from e
-
-
-def _check_header(z, name: str, kind: str) -> None:
-    if "format_version" not in z:
-        raise DatasetError(f"{name}: no format_version key; this is not a deep-irl dataset.")
-    version = int(z["format_version"])
+def _check_header(a: Archive, kind: str, known: set[str], extra_prefix: str | None = None) -> None:
+    if "format_version" not in a:
+        a.fail("no format_version array; this is not a deep-irl dataset", "Create it with GridDataset.save.")
+    version = a.scalar("format_version", "iu")
     if version != FORMAT_VERSION:
-        raise DatasetError(
-            f"{name}: unknown format version {version}; this deep-irl reads version {FORMAT_VERSION}. "
-            "Upgrade deep-irl or re-create the file."
+        a.fail(
+            f"unknown format version {version}; this deep-irl reads version {FORMAT_VERSION}",
+            "Upgrade deep-irl or re-create the file.",
         )
-    got = str(z["kind"]) if "kind" in z else "?"
+    got = a.scalar("kind", "US") if "kind" in a else "?"
     if got != kind:
-        raise DatasetError(f"{name}: this is a {got!r} dataset, not {kind!r}. Use load_dataset().")
+        a.fail(f"this is a {got!r} dataset, not {kind!r}", "Use load_dataset().")
+    unknown = [k for k in a.keys if k not in known and not (extra_prefix and k.startswith(extra_prefix))]
+    if unknown:
+        import difflib
+
+        hints = [
+            f"{k!r} (did you mean {difflib.get_close_matches(k, known, 1)[0]!r}?)"
+            if difflib.get_close_matches(k, known, 1)
+            else repr(k)
+            for k in unknown
+        ]
+        a.fail(
+            f"unknown arrays {', '.join(hints)} in a {kind} dataset",
+            f"Use the keys of docs/data.md: {sorted(known)}.",
+        )
 
 
-def _require(z, name: str, keys: list[str]) -> None:
-    missing = [k for k in keys if k not in z]
-    if missing:
-        raise DatasetError(f"{name}: missing keys {missing}. Re-create the file with deep-irl.")
+def _checked(a: Archive, key: str, kinds: str, shape: tuple[int, ...]) -> np.ndarray:
+    arr = a.array(key, kinds, ndim=len(shape))
+    if arr.shape != shape:
+        a.fail(f"{key!r} has shape {arr.shape}, expected {shape}", "Re-create the file.")
+    return arr
+
+
+def _grid_array(a: Archive, key: str, kinds: str, shape: tuple[int, int, int]) -> np.ndarray:
+    """A per-cell array of every map, (N, H, W) like ``features``' cells."""
+    arr = a.array(key, kinds, ndim=3)
+    if arr.shape != shape:
+        a.fail(
+            f"{key!r} has shape {arr.shape}, expected {shape} like features' (N, H, W)", "Re-create the file."
+        )
+    return arr
+
+
+def _load_actions(a: Archive, n: int) -> list[np.ndarray] | None:
+    """The optional actions: ``actions`` and ``action_offsets`` come together."""
+    if "actions" not in a and "action_offsets" not in a:
+        return None
+    for key, other in (("actions", "action_offsets"), ("action_offsets", "actions")):
+        a.require(key, f" (the file has {other!r}, and one needs the other)")
+    acts = a.array("actions", "iu", ndim=1, fix="Store action indices as integers (-1: not recorded).")
+    return _unpack(a.offsets("action_offsets", "actions", n, len(acts)), acts)
 
 
 def _json_dumps(obj) -> str:
     import json
 
     return json.dumps(obj, sort_keys=True, default=str)
-
-
-def _json_loads(s: str):
-    import json
-
-    return json.loads(s) if s else {}

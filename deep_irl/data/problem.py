@@ -32,6 +32,13 @@ class Batch:
     horizon: int | None
     gamma: float
     reach_goal: bool = False
+    # Goal-conditioned demonstrations cut short (reach_goal): ``complete`` (N,) is False for them;
+    # ``cut_starts`` enters their weight where each stops. ``expert`` then leaves out the cell each
+    # stops at: the objective is the likelihood of the path up to there,
+    #   log p = sum_{k < L-1} gamma^k r(s_k) + gamma^(L-1) V(s_{L-1}) - V(s_0),
+    # i.e. maxent_loss(starts) - maxent_loss(cut_starts) (docs/reliability.md).
+    complete: torch.Tensor | None = None
+    cut_starts: Starts | None = None
 
     @property
     def plan_kwargs(self) -> dict:
@@ -106,6 +113,29 @@ class Problem:
             raise ValueError(
                 f"a demonstration has {self.demos.max_length} states, more than horizon {horizon}"
             )
+        # Demonstrations cut short before their goal matter to the goal-conditioned model only.
+        self.cut = self.steps_left = None
+        if self.reach_goal and self.kind == "grid":
+            no_goal = sorted(
+                {int(m) for m in dataset.traj_map if not dataset.goals or not dataset.goals[int(m)].any()}
+            )
+            if no_goal:
+                raise ValueError(
+                    f"{dataset.source}: planner.reach_goal=true but map {no_goal[0]} (of {len(no_goal)}) has "
+                    "demonstrations and no goal cell; give every map a goal or set planner.reach_goal=false"
+                )
+            cut = dataset.incomplete()
+            if cut.any():
+                self.cut = torch.from_numpy(cut).to(self.device)
+                self.steps_left = torch.from_numpy(dataset.steps_left()).to(self.device)
+                if isinstance(horizon, int):
+                    need = self.demos.lengths + self.steps_left
+                    if bool((need > horizon).any()):
+                        j = int((need > horizon).nonzero()[0])
+                        raise ValueError(
+                            f"{dataset.source}: trajectory {j} stops {int(self.steps_left[j])} moves before its "
+                            f"goal and needs a horizon of {int(need[j])} states, more than planner.horizon={horizon}"
+                        )
 
     @property
     def n_channels(self) -> int:
@@ -133,23 +163,48 @@ class Problem:
         remap[idx] = torch.arange(idx.numel(), device=self.device)
         keep = remap[self.demos.batch] >= 0
         lengths = self.demos.lengths[keep]
+        cut = None if self.cut is None else self.cut[keep]
+        if cut is not None and not bool(cut.any()):
+            cut = None
+        # A demonstration cut short is planned as long as it would have been had it gone on by
+        # the fewest moves to its goal (L + steps left), so that the goal is in reach.
+        planned = lengths if cut is None else lengths + self.steps_left[keep]
         horizons = None
         if self.align == "start":
             horizons = torch.full_like(lengths, int(self.horizon_mode))
-        elif self.horizon_mode == "demos" and self.horizon_factor != 1.0:
-            horizons = torch.ceil(lengths.double() * self.horizon_factor).long()
+        elif self.horizon_mode == "demos" and (self.horizon_factor != 1.0 or cut is not None):
+            horizons = torch.ceil(planned.double() * self.horizon_factor).long()
+        elif cut is not None:
+            horizons = planned
+        actions = None if self.demos.actions is None else self.demos.actions[keep]
+        if cut is not None and actions is not None:
+            # The path ends where it stops: an action recorded at that cell is not part of it.
+            actions = actions.clone()
+            n = torch.nonzero(cut).squeeze(1)
+            actions[n, lengths[n] - 1] = -1
         demos = Trajectories(
-            remap[self.demos.batch[keep]],
-            self.demos.states[keep],
-            lengths,
-            None if self.demos.actions is None else self.demos.actions[keep],
-            horizons,
+            remap[self.demos.batch[keep]], self.demos.states[keep], lengths, actions, horizons
         )
         if len(demos) == 0:
             raise ValueError(f"maps {idx.tolist()} hold no demonstrations")
         horizon = self.batch_horizon(demos)
-        expert = demos.visitation(mdp, gamma=self.gamma, dtype=self.features.dtype)
         starts = demos.starts(mdp, horizon)
+        complete = cut_starts = None
+        if cut is None:
+            expert = demos.visitation(mdp, gamma=self.gamma, dtype=self.features.dtype)
+        else:
+            # Expert counts up to the cell before each cut; the cut cell's reward is in V there.
+            prefix = Trajectories(demos.batch, demos.states, lengths - cut.long(), None, horizons)
+            expert = prefix.visitation(mdp, gamma=self.gamma, dtype=self.features.dtype)
+            last = lengths[cut] - 1
+            n = torch.nonzero(cut).squeeze(1)
+            cut_starts = Starts(
+                demos.batch[n],
+                demos.states[n, last],
+                starts.weight[n] * self.gamma ** last.double(),
+                starts.time[n] + last,
+            )
+            complete = ~cut
         true_reward = None if self.true_reward is None else self.true_reward[idx]
         return Batch(
             idx,
@@ -162,6 +217,8 @@ class Problem:
             horizon,
             self.gamma,
             self.reach_goal,
+            complete,
+            cut_starts,
         )
 
     def map_batches(self, batch_size: int) -> list[torch.Tensor]:

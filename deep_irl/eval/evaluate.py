@@ -4,7 +4,8 @@ Grid maps: demonstration NLL, visitation L1, EVD (when a true reward exists; the
 discount and dynamics), and for goal-directed maps the planned paths' success rate and modified
 Hausdorff distance to the expert paths (cells and metres). Lattices: NLL, visitation L1 and the
 held-out action accuracy (the soft-optimal policy's most likely action at the decision node
-against the expert's).
+against the expert's). Demonstrations cut short before their goal count in the NLL (the
+likelihood of the path up to where it stops) and the visitation L1, not in success and MHD.
 """
 
 from __future__ import annotations
@@ -40,6 +41,7 @@ def evaluate(
     kw = planner_kwargs or {}
     nll_sum, n_demos, l1_sum, evd_sum, acc_hits, acc_n = 0.0, 0, 0.0, 0.0, 0, 0
     successes, reached, subopt, mhd_cells, mhd_m = [], [], [], [], []
+    n_cut = 0
     has_goals = problem.kind == "grid" and bool(problem.mdp.terminal.any())
     # EVD is defined for the discounted worlds (Levine 2011); goal maps use success / MHD instead.
     do_evd = (
@@ -59,6 +61,8 @@ def evaluate(
         n_demos += len(b.demos)
         plan = soft_value_iteration(b.mdp, reward, **b.plan_kwargs, **kw)
         D = expected_visitation(b.mdp, plan, b.starts)
+        if b.cut_starts is not None:  # paths cut short: expected visits up to where each stops
+            D = D - expected_visitation(b.mdp, plan, b.cut_starts)
         l1_sum += float(visitation_l1(D, b.expert).sum())
         if do_evd:
             evd_sum += float(expected_value_difference(b.mdp, b.true_reward, reward, world_gamma).sum())
@@ -78,6 +82,9 @@ def evaluate(
             W = b.mdp.state_shape[-1]
             true_r = None if b.true_reward is None else b.true_reward.double().cpu().numpy()
             for i, (cells, ok) in enumerate(planned_paths(b.mdp, reward, b.demos)):
+                if b.complete is not None and not bool(b.complete[i]):
+                    n_cut += 1  # an expert path cut short has no full cost to compare with
+                    continue
                 L = int(b.demos.lengths[i])
                 flat = b.demos.states[i, :L].cpu().numpy()
                 expert_cells = np.stack([flat // W, flat % W], 1)
@@ -105,6 +112,8 @@ def evaluate(
         out["evd"] = evd_sum / problem.n_maps
     if acc_n:
         out["action_accuracy"] = acc_hits / acc_n
+    if n_cut:
+        out["n_incomplete_demos"] = n_cut
     if successes:
         out["success_rate"] = float(np.mean(successes))
         out["reach_rate"] = float(np.mean(reached))

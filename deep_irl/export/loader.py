@@ -3,8 +3,15 @@ check the features it is given against the model card.
 
     from deep_irl import load_reward_model
     model = load_reward_model("export/")            # a folder with reward.onnx, or the .onnx file
-    reward = model.predict(features)                 # (C, H, W) or (B, C, H, W) -> (H, W) / (B, H, W)
-    cost = model.cost(features)                      # the card's reward-to-cost mapping
+    names = model.feature_names                      # the channel order the model was trained with
+    reward = model.predict(features, feature_names=names)   # (C, H, W) or (B, C, H, W) -> (H, W) / (B, H, W)
+    cost = model.cost(features, passable, feature_names=names)   # the card's reward-to-cost mapping
+
+A plain array carries no channel names, and channels in another order give wrong costs without a
+word: when the card names its channels, ``feature_names=`` is required (or ``strict=False`` to
+vouch for the order yourself). The output is checked too: NaN/inf rewards (a broken export) raise
+:class:`ModelOutputError` instead of reaching a planner; so do empty batches and maps without a
+passable cell.
 """
 
 from __future__ import annotations
@@ -22,6 +29,14 @@ class FeatureMismatchError(ValueError):
     """Features do not match the model card (channel count, names)."""
 
 
+class ModelOutputError(ValueError):
+    """The model returned NaN/inf for finite features (its weights are broken)."""
+
+
+class ModelFileError(ValueError):
+    """The export cannot be read: not an ONNX file, or no readable deep-irl model card."""
+
+
 class RewardModel:
     """An exported reward network behind onnxruntime, with its model card."""
 
@@ -31,13 +46,26 @@ class RewardModel:
         self.path = Path(onnx_path)
         if not self.path.exists():
             raise FileNotFoundError(f"{self.path}: no such ONNX model")
-        self.session = ort.InferenceSession(
-            str(self.path), providers=list(providers or ["CPUExecutionProvider"])
-        )
+        try:
+            self.session = ort.InferenceSession(
+                str(self.path), providers=list(providers or ["CPUExecutionProvider"])
+            )
+        except Exception as e:  # onnxruntime's own error types (InvalidProtobuf, ...)
+            raise ModelFileError(
+                f"{self.path}: not a readable ONNX model ({type(e).__name__}: {str(e)[:300]}); the file is "
+                "damaged or not an export. Re-export it with deep-irl-export."
+            ) from e
         meta = self.session.get_modelmeta().custom_metadata_map
         if CARD_KEY not in meta:
-            raise ValueError(f"{self.path}: no deep-irl model card in the ONNX metadata ({CARD_KEY})")
-        self.card: dict = json.loads(meta[CARD_KEY])
+            raise ModelFileError(f"{self.path}: no deep-irl model card in the ONNX metadata ({CARD_KEY})")
+        try:
+            self.card: dict = json.loads(meta[CARD_KEY])
+            self.card["input"]["feature_names"], self.card["reward_to_cost"]  # noqa: B018
+        except (ValueError, KeyError, TypeError) as e:
+            raise ModelFileError(
+                f"{self.path}: the model card in the ONNX metadata is damaged ({type(e).__name__}: {e}). "
+                "Re-export it with deep-irl-export."
+            ) from e
         self.input_name = self.session.get_inputs()[0].name
 
     @property
@@ -52,8 +80,13 @@ class RewardModel:
     def grid(self) -> bool:
         return self.card["map"]["kind"] == "grid"
 
-    def check(self, features: np.ndarray, feature_names: Sequence[str] | None = None) -> np.ndarray:
-        """Validate features against the card; returns them batched, float32, C-contiguous."""
+    def check(
+        self, features: np.ndarray, feature_names: Sequence[str] | None = None, strict: bool = True
+    ) -> np.ndarray:
+        """Validate features against the card; returns them batched, float32, C-contiguous.
+
+        ``strict`` (default): when the card names its channels, ``feature_names`` must be given
+        (a plain array says nothing about its channel order); ``strict=False`` trusts the order."""
         x = np.asarray(features)
         spatial = 2 if self.grid else 1
         if x.ndim == spatial + 1:
@@ -63,10 +96,21 @@ class RewardModel:
             raise FeatureMismatchError(
                 f"{self.path}: features must be {layout} (or unbatched), got shape {x.shape}"
             )
+        if x.size == 0:
+            raise FeatureMismatchError(
+                f"{self.path}: empty features {x.shape} (no map, or a map without cells); give at least one "
+                "map of at least one cell"
+            )
         if x.shape[1] != self.n_channels:
             raise FeatureMismatchError(
                 f"{self.path}: features have {x.shape[1]} channels, the model card expects {self.n_channels}: "
                 f"{self.feature_names}"
+            )
+        if feature_names is None and strict and self.feature_names:
+            raise FeatureMismatchError(
+                f"{self.path}: pass feature_names= with the features' channel names (the model expects "
+                f"{self.feature_names}, in that order), or strict=False if the array is in that order: "
+                "a plain array does not say its channel order"
             )
         if feature_names is not None and list(feature_names) != self.feature_names:
             raise FeatureMismatchError(
@@ -77,12 +121,20 @@ class RewardModel:
             raise FeatureMismatchError(f"{self.path}: features must be finite numbers")
         return np.ascontiguousarray(x, dtype=np.float32)
 
-    def predict(self, features: np.ndarray, feature_names: Sequence[str] | None = None) -> np.ndarray:
+    def predict(
+        self, features: np.ndarray, feature_names: Sequence[str] | None = None, strict: bool = True
+    ) -> np.ndarray:
         """Rewards for features (B, C, *cells) or (C, *cells); the output drops the batch dim if the
-        input had none."""
+        input had none. Raises :class:`ModelOutputError` on a NaN/inf reward."""
         single = np.asarray(features).ndim == (3 if self.grid else 2)
-        x = self.check(features, feature_names)
+        x = self.check(features, feature_names, strict)
         out = self.session.run(None, {self.input_name: x})[0]
+        if not np.all(np.isfinite(out)):
+            raise ModelOutputError(
+                f"{self.path}: the model returned {int((~np.isfinite(out)).sum())} NaN/inf rewards for finite "
+                "features: its weights are broken (exported from a diverged run?). Re-export from a finite "
+                "checkpoint (best.safetensors)."
+            )
         return out[0] if single else out
 
     def cost(
@@ -90,15 +142,24 @@ class RewardModel:
         features: np.ndarray,
         passable: np.ndarray | None = None,
         feature_names: Sequence[str] | None = None,
+        strict: bool = True,
     ) -> np.ndarray:
         """The cost map(s) of the card's ``reward_to_cost`` mapping (impassable cells: inf)."""
-        r = self.predict(features, feature_names).astype(np.float64)
+        r = self.predict(features, feature_names, strict).astype(np.float64)
         mask = np.ones(r.shape, dtype=bool) if passable is None else np.asarray(passable, dtype=bool)
+        if mask.shape != r.shape and mask.shape != r.shape[1:]:
+            raise FeatureMismatchError(f"{self.path}: passable {mask.shape} does not match the map {r.shape}")
+        axes = tuple(range(-2 if self.grid else -1, 0))
+        empty = ~np.broadcast_to(mask, r.shape).any(axis=axes)
+        if np.any(empty):
+            raise FeatureMismatchError(
+                f"{self.path}: a map has no passable cell (all obstacles): its cost map would be all inf. "
+                "Check the passable mask (True = free)."
+            )
         rc = self.card["reward_to_cost"]
         if rc["offset"] == 0.0 or rc["offset"] == 0:
             cost = rc["floor"] + rc["scale"] * (-r)
         else:  # offset = max over each map's passable cells
-            axes = tuple(range(-2 if self.grid else -1, 0))
             best = np.max(np.where(mask, r, -np.inf), axis=axes, keepdims=True)
             cost = rc["floor"] + rc["scale"] * (best - r)
         return np.where(mask, np.maximum(cost, 0.0), np.inf)

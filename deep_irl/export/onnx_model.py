@@ -52,6 +52,10 @@ EXTRACTION_KEYS = (
 )
 
 
+class ExportError(ValueError):
+    """The model cannot be exported as it is (e.g. NaN/inf weights); the message says which."""
+
+
 def sha256(path: str | os.PathLike) -> str:
     h = hashlib.sha256()
     with open(path, "rb") as f:
@@ -164,6 +168,16 @@ def export_model(
     (the run's resolved config, a plain dict) is written as ``config.yaml`` and its ``model``
     entry describes the network in the card.
     """
+    bad = [
+        k
+        for k, v in model.state_dict().items()
+        if v.is_floating_point() and not bool(torch.isfinite(v).all())
+    ]
+    if bad:
+        raise ExportError(
+            f"{out_dir}: not exported: the model's weights {bad[:5]} hold NaN/inf (a diverged run); a planner "
+            "would get NaN costs. Export a finite checkpoint (best.safetensors) instead."
+        )
     model = model.float().eval()
     grid = isinstance(dataset, GridDataset)
     n_channels = len(dataset.feature_names)

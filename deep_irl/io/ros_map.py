@@ -32,6 +32,7 @@ builds a validated :class:`~deep_irl.data.GridDataset`. Every problem raises
 
 from __future__ import annotations
 
+import contextlib
 import math
 import os
 import warnings
@@ -53,6 +54,9 @@ UNKNOWN = -1
 QUANTUM_MAX = 65535  # GraphicsMagick Q16, as Nav2 is built on Ubuntu
 TIME_COLUMNS = ("t", "time", "stamp", "timestamp", "sec", "secs")
 GOAL_MODES = ("last", "shared", None)
+# Images larger than this many pixels are refused before decoding (PIL's decompression-bomb
+# limit; pass max_pixels= to read a genuine larger map).
+MAX_PIXELS = Image.MAX_IMAGE_PIXELS or 89_478_485
 
 
 class RosMapError(DatasetError):
@@ -110,12 +114,14 @@ class RosMap:
         return ok
 
 
-def load_ros_map(yaml_path: str | os.PathLike) -> RosMap:
-    """Read a map_server YAML and its image into a :class:`RosMap` (Nav2 ``map_io`` semantics)."""
+def load_ros_map(yaml_path: str | os.PathLike, max_pixels: int | None = None) -> RosMap:
+    """Read a map_server YAML and its image into a :class:`RosMap` (Nav2 ``map_io`` semantics).
+
+    ``max_pixels``: refuse a larger image before decoding it (default :data:`MAX_PIXELS`)."""
     yaml_path = os.fspath(yaml_path)
     params = read_map_yaml(yaml_path)
     image = params["image"]
-    rgb, alpha = read_image_quanta(image, what="map image", owner=yaml_path)
+    rgb, alpha = read_image_quanta(image, what="map image", owner=yaml_path, max_pixels=max_pixels)
     occupancy = occupancy_from_quanta(
         rgb, alpha, params["mode"], params["negate"], params["occupied_thresh"], params["free_thresh"]
     )
@@ -222,17 +228,39 @@ def read_map_yaml(yaml_path: str | os.PathLike) -> dict:
     }
 
 
+@contextlib.contextmanager
+def _own_pixel_limit():
+    """PIL's global decompression-bomb check off: :func:`read_image_quanta` checks the size itself
+    (before decoding) and says how to raise the limit."""
+    before = Image.MAX_IMAGE_PIXELS
+    Image.MAX_IMAGE_PIXELS = None
+    try:
+        yield
+    finally:
+        Image.MAX_IMAGE_PIXELS = before
+
+
 def read_image_quanta(
-    path: str | os.PathLike, what: str = "image", owner: str | None = None
+    path: str | os.PathLike, what: str = "image", owner: str | None = None, max_pixels: int | None = None
 ) -> tuple[np.ndarray, np.ndarray | None]:
     """An image as 16-bit quanta like GraphicsMagick Q16: RGB int64 (H, W, 3) in 0..65535 (grey
-    images repeated in the three channels) and alpha (H, W) (65535 = opaque) or None."""
+    images repeated in the three channels) and alpha (H, W) (65535 = opaque) or None.
+
+    Images over ``max_pixels`` (default :data:`MAX_PIXELS`) are refused before decoding."""
     path = os.fspath(path)
     by = f" (named by {owner})" if owner else ""
+    limit = MAX_PIXELS if max_pixels is None else int(max_pixels)
     if not os.path.isfile(path):
         raise RosMapError(f"{path}: {what}{by} does not exist. Fix the file name or put the image there.")
     try:
-        with Image.open(path) as im:
+        with _own_pixel_limit(), Image.open(path) as im:
+            w, h = im.size
+            if w * h > limit:
+                raise RosMapError(
+                    f"{path}: the {what}{by} is {w} x {h} = {w * h} pixels, more than the limit of {limit} "
+                    "(a guard against decompression bombs; nothing was decoded). If the map is genuine, raise "
+                    f"the limit: load_ros_map(..., max_pixels={w * h}), or max_pixels={w * h} for deep-irl-costmap."
+                )
             im.load()
             mode = im.mode
             if mode == "P":

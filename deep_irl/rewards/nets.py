@@ -76,16 +76,24 @@ class RewardNet(nn.Module):
 
     @torch.no_grad()
     def predict(self, features: np.ndarray) -> np.ndarray:
-        """Rewards for numpy features (B, C, *cells), in eval mode, without gradients."""
+        """Rewards for numpy features (B, C, *cells), in eval mode, without gradients.
+
+        Raises ValueError on NaN/inf output for finite features (broken weights)."""
         was_training = self.training
         self.eval()
         try:
             x = torch.as_tensor(
                 np.asarray(features), dtype=self.feature_mean.dtype, device=self.feature_mean.device
             )
-            return self(x).cpu().numpy()
+            out = self(x).cpu().numpy()
         finally:
             self.train(was_training)
+        if not np.all(np.isfinite(out)) and bool(torch.isfinite(x).all()):
+            raise ValueError(
+                f"{type(self).__name__}.predict: {int((~np.isfinite(out)).sum())} NaN/inf rewards for finite "
+                "features: the weights are broken (a diverged run?); load a finite checkpoint"
+            )
+        return out
 
 
 def _cellwise(layer: nn.Linear, x: torch.Tensor) -> torch.Tensor:

@@ -127,6 +127,21 @@ def objective_step(
             **batch.plan_kwargs,
             **settings.planner,
         )
+        if batch.cut_starts is not None:
+            # Demonstrations cut short: minus log Z from where each stops, so that their term is
+            # the likelihood of the path up to there (Batch.cut_starts; gradient D - D_cut - D_E).
+            cut_loss, cut = maxent_loss(
+                batch.mdp,
+                reward,
+                torch.zeros_like(batch.expert),
+                batch.cut_starts,
+                reduction="mean",
+                return_details=True,
+                **batch.plan_kwargs,
+                **settings.planner,
+            )
+            loss = loss - cut_loss
+            details["visitation"] = details["visitation"] - cut["visitation"]
     else:  # the exact demonstration likelihood, by autograd through log-space soft VI
         plan = soft_value_iteration(batch.mdp, reward, method="log", **batch.plan_kwargs)
         ll = demo_log_likelihood(batch.mdp, reward, batch.demos, plan=plan, **batch.plan_kwargs)
