@@ -26,6 +26,14 @@ class DatasetError(ValueError):
     """A dataset file or object is invalid; the message names the file, the item and the fix."""
 
 
+def _size(n: int) -> str:
+    if n < 1 << 20:
+        return f"{n} bytes"
+    if n < 1 << 30:
+        return f"{n / 2**20:.3g} MiB"
+    return f"{n / 2**30:.3g} GiB"
+
+
 def kinds_text(kinds: str) -> str:
     names = []
     for k in kinds:
@@ -87,7 +95,9 @@ class Archive:
                 else:
                     shape, fortran, dtype = np.lib.format.read_array_header_2_0(f)
         except (ValueError, EOFError, OSError, zipfile.BadZipFile, zlib.error) as e:
-            self.fail(f"array {key!r} has a damaged .npy header ({e})", "Re-create the file.")
+            self.fail(
+                f"array {key!r} is damaged: its .npy header cannot be read ({e})", "Re-create the file."
+            )
         return tuple(int(n) for n in shape), np.dtype(dtype), bool(fortran)
 
     def require(self, key: str, why: str = "") -> None:
@@ -119,8 +129,8 @@ class Archive:
         nbytes = int(np.prod(shape, dtype=object)) * dtype.itemsize
         if nbytes > self.max_bytes:
             self.fail(
-                f"array {key!r} declares shape {shape} ({nbytes / 2**30:.3g} GiB), more than the limit of "
-                f"{self.max_bytes / 2**30:.3g} GiB (nothing was read)",
+                f"array {key!r} declares shape {shape} ({_size(nbytes)}), more than the limit of "
+                f"{_size(self.max_bytes)} (nothing was read)",
                 "If the file is genuine, raise the limit: load_dataset(path, max_array_bytes=...) or "
                 "data.max_array_gb=... on the command line.",
             )

@@ -9,12 +9,28 @@ from __future__ import annotations
 
 import hashlib
 import io
+import sys
 import zipfile
 from pathlib import Path
 
 import numpy as np
 
 from deep_irl.data import GridDataset, LatticeDataset
+
+# A training run as small as the app allows: the debug preset without images, training-set
+# metrics or TensorBoard (seconds).
+TINY_RUN = (
+    "debug=fast",
+    "logger.enabled=false",
+    "trainer.image_every=0",
+    "trainer.eval_train=false",
+    "trainer.threads=1",
+)
+
+
+def train_command(*overrides: str) -> list[str]:
+    """``deep-irl-train OVERRIDES`` as a subprocess command line (exit codes are part of the contract)."""
+    return [sys.executable, "-m", "deep_irl.app.train", *overrides]
 
 
 def tiny_grid(**changes) -> GridDataset:
