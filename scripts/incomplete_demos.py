@@ -98,11 +98,11 @@ def table(rows: list[dict]) -> str:
 
         def f(key, fmt="{:.3f}", rs=rs):
             vals = [r[key] for r in rs]
-            mean = float(np.mean(vals))
-            return fmt.format(mean) + (f" ± {float(np.std(vals)):.3f}" if len(vals) > 1 else "")
+            mean, std = float(np.mean(vals)), float(np.std(vals))
+            return fmt.format(mean) + (f" ± {fmt.format(std)}" if len(vals) > 1 and std > 0 else "")
 
         out.append(
-            f"| {share} | {policy} | {f('cut_demos', '{:.0f}')} | {f('train_demos', '{:.0f}')} | "
+            f"| {share} | {policy} | {f('cut_demos', '{:g}')} | {f('train_demos', '{:g}')} | "
             f"{'yes' if all(r['loss_finite'] for r in rs) else 'NO'} | {f('final_loss')} | {f('val_nll')} | "
             f"{f('test_nll')} | {f('test_success')} | {f('test_mhd_cells')} |"
         )
@@ -114,7 +114,11 @@ def main() -> None:
     ap.add_argument("--seeds", type=int, nargs="+", default=[0])
     ap.add_argument("--jobs", type=int, default=1)
     ap.add_argument("--out", default="docs/incomplete_demos.json")
+    ap.add_argument("--table", metavar="JSON", help="only print the table of an earlier run's JSON")
     args = ap.parse_args()
+    if args.table:
+        print(table(json.loads(Path(args.table).read_text())))
+        return
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     with tempfile.TemporaryDirectory() as folder:
         work = [

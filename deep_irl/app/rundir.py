@@ -3,8 +3,9 @@ resume only into the same experiment.
 
 * :class:`RunLock`: ``<run dir>/run.lock`` (pid, host, process start time) keeps a second process
   out while a run is in progress; a lock left by a killed run (its pid is gone on this host, or
-  now belongs to another process) is detected and taken over. A lock from another host cannot be
-  checked and is refused with the way out (delete the file when that job is gone).
+  now belongs to another process, or it was an earlier incarnation of this Slurm job: same
+  ``SLURM_JOB_ID``, as after a requeue) is detected and taken over. Any other lock from another
+  host cannot be checked and is refused with the way out (delete the file when that job is gone).
 * :func:`prepare`: with the lock held, clears stray temporaries of killed writes, then decides
   fresh start or resume from ``trainer.resume`` (``true`` | ``false`` | ``auto``) and
   ``overwrite``: a directory that holds a run (a checkpoint or ``metrics.json``) is refused
@@ -58,6 +59,7 @@ RESUME_MAY_CHANGE = (
     "trainer.success_tolerance",
     "trainer.threads",
     "trainer.device",
+    "data.max_array_gb",
     "optim.lr",
     "logger.",
     "paths.",
@@ -66,6 +68,11 @@ RESUME_MAY_CHANGE = (
     "task_name",
     "experiment_name",
 )
+
+
+# Keys added to the config after a checkpoint may have been written: such a checkpoint ran as
+# with these values (a demonstration cut short was kept as given).
+DEFAULTS_OF_NEWER_KEYS = {"data.incomplete": "truncate", "overwrite": False}
 
 
 class RunDirError(ConfigError):
@@ -109,6 +116,7 @@ class LockHolder:
     start: str | None
     started: str | None
     command: str | None
+    slurm_job: str | None = None
 
     @classmethod
     def read(cls, path: Path) -> LockHolder | None:
@@ -125,10 +133,19 @@ class LockHolder:
             doc.get("start"),
             doc.get("started"),
             doc.get("command"),
+            doc.get("slurm_job"),
         )
 
     def stale(self) -> bool:
-        """True when the holder is known to be gone: same host and its pid is dead (or reused)."""
+        """True when the holder is known to be gone: same host and its pid is dead (or reused),
+        or an earlier incarnation of this very Slurm job (Slurm runs one at a time)."""
+        job = os.environ.get("SLURM_JOB_ID")
+        if (
+            job
+            and self.slurm_job == job
+            and not (self.host == socket.gethostname() and self.pid == os.getpid())
+        ):
+            return True
         if self.pid is None or self.host != socket.gethostname():
             return False
         if not pid_alive(self.pid):
@@ -155,6 +172,7 @@ class RunLock:
             "start": _process_start(os.getpid()),
             "started": time.strftime("%Y-%m-%d %H:%M:%S"),
             "command": " ".join(sys.argv)[:500],
+            "slurm_job": os.environ.get("SLURM_JOB_ID"),
         }
         for _ in range(5):
             try:
@@ -190,6 +208,15 @@ class RunLock:
             )
             self._break(text)
             return
+        self._refuse(holder)
+
+    def check(self) -> None:
+        """Raise :class:`RunDirError` if a live (or unverifiable) run holds the lock; takes nothing."""
+        holder = LockHolder.read(self.path) if self.path.exists() else None
+        if holder is not None and not holder.stale():
+            self._refuse(holder)
+
+    def _refuse(self, holder: LockHolder) -> None:
         if holder.host != socket.gethostname():
             raise RunDirError(
                 f"{self.path.parent}: in use by {holder.describe()}; this host ({socket.gethostname()}) "
@@ -258,6 +285,7 @@ def config_differences(old: dict, new: dict) -> list[str]:
     """``key: checkpoint value -> new value`` for every key outside :data:`RESUME_MAY_CHANGE`
     that differs (or exists on one side only)."""
     a, b = flatten(old), flatten(new)
+    a = {**{k: v for k, v in DEFAULTS_OF_NEWER_KEYS.items() if k in b}, **a}
     missing = object()
     out = []
     for key in sorted(set(a) | set(b)):
@@ -344,6 +372,15 @@ def prepare(run_dir: Path, config: dict, resume: str, overwrite: bool, main: boo
         if stale:
             log.warning("left %s from the previous run: they describe the replaced model", ", ".join(stale))
     return Start()
+
+
+def preflight(run_dir: Path, config: dict, resume: str, overwrite: bool) -> None:
+    """The read-only part of the rules (lock, resume, overwrite, config comparison): raises what
+    :func:`prepare` would, without taking the lock or touching a file. ``deep-irl-train`` runs it
+    before Hydra writes its ``.hydra/`` record and log into the directory, so that a refused
+    command leaves a previous run's directory exactly as it was."""
+    RunLock(run_dir).check()
+    prepare(run_dir, config, resume, overwrite, main=False)
 
 
 def _describe_run(run_dir: Path, last: Path) -> str:

@@ -445,7 +445,45 @@ def _hydra_main(cfg: DictConfig) -> float | None:
 
 def main() -> None:
     """Entry point of ``deep-irl-train``."""
+    preflight(sys.argv[1:])
     _hydra_main()
+
+
+_NO_RUN_FLAGS = ("-m", "--multirun", "-h", "--help", "--hydra-help", "-i", "--info", "-c", "--cfg", "-p")
+_NO_RUN_PREFIXES = ("--cfg", "--info", "--package", "--shell-completion", "-sc", "--resolve")
+
+
+def preflight(argv: Sequence[str]) -> None:
+    """A single run into an explicit ``hydra.run.dir=DIR``: apply the run directory's rules before
+    Hydra starts (Hydra writes ``DIR/.hydra/`` and appends to ``DIR/train.log`` before the run
+    itself can look), so that a refused command changes nothing there. Exits 2 with the message;
+    anything it cannot judge is left to the run (which checks again with the lock held)."""
+    if any(a in _NO_RUN_FLAGS or a.startswith(_NO_RUN_PREFIXES) for a in argv):
+        return
+    dirs = [a.split("=", 1)[1] for a in argv if a.startswith("hydra.run.dir=")]
+    if not dirs or "${" in dirs[-1]:
+        return  # the default directory is new (it holds the time)
+    config_dir = None
+    for i, a in enumerate(argv):
+        if a in ("--config-dir", "-cd") and i + 1 < len(argv):
+            config_dir = argv[i + 1]
+        elif a.startswith("--config-dir="):
+            config_dir = a.split("=", 1)[1]
+    overrides = [a for a in argv if "=" in a and not a.startswith(("-", "hydra."))]
+    try:
+        cfg = compose_config(overrides, config_dir)
+        check_config(cfg, TRAIN_RULES)
+        with open_dict(cfg):
+            cfg.data.path = canonical_path(cfg.data.path)
+        resolved = OmegaConf.to_container(cfg, resolve=True)
+        resume = rundir.resume_mode(cfg.trainer.resume)
+        rundir.preflight(Path(dirs[-1]).expanduser().resolve(), resolved, resume, bool(cfg.get("overwrite")))
+    except (ConfigError, CheckpointError) as e:
+        stamp = datetime.now().strftime("%Y-%m-%d %H:%M:%S,%f")[:-3]
+        print(f"[{stamp}][deep_irl.train][ERROR] - {e}", flush=True)
+        sys.exit(EXIT_BAD_INPUT)
+    except Exception:  # noqa: BLE001 - not ours to judge here: Hydra reports it as usual
+        return
 
 
 if __name__ == "__main__":

@@ -2,6 +2,7 @@
 stray temporaries). Every refusal leaves the files on disk as they were (hashes)."""
 
 import json
+import logging
 import os
 import socket
 import subprocess
@@ -189,9 +190,9 @@ def test_the_lock_is_released_after_a_failed_run(tmp_path):
     assert not (tmp_path / "r" / LOCK_NAME).exists()
 
 
-def test_kill_9_leaves_a_stale_lock_that_the_next_run_takes_over(tmp_path):
+def test_kill_9_leaves_a_stale_lock_that_the_next_run_takes_over(tmp_path, caplog):
     """A run killed with SIGKILL cannot remove its lock; while it lives a second run is refused
-    (exit 2, files untouched); once it is dead the next run detects the stale lock and resumes."""
+    (exit 2); once it is dead the next run detects the stale lock and resumes."""
     run_dir = tmp_path / "run"
     first = subprocess.Popen(
         train_command(
@@ -224,15 +225,59 @@ def test_kill_9_leaves_a_stale_lock_that_the_next_run_takes_over(tmp_path):
     step = read_metadata(run_dir / "checkpoints" / "last.safetensors")["step"]
     before = file_hashes(run_dir / "checkpoints")
 
-    third = subprocess.run(
-        train_command(*TINY_RUN, f"hydra.run.dir={run_dir}", "trainer.resume=auto", f"trainer.steps={step}"),
-        capture_output=True,
-        text=True,
-        timeout=120,
-    )
-    assert third.returncode == 0, third.stdout[-2000:] + third.stderr[-2000:]
-    assert "removing a stale lock" in third.stdout and f"pid {first.pid}" in third.stdout
-    assert "resumed from" in third.stdout
+    with caplog.at_level(logging.WARNING, logger="deep_irl"):
+        res = run(tiny("trainer.resume=auto", f"trainer.steps={step}"), run_dir)  # the next run, in-process
+    assert res.metrics["steps"] == step
+    assert "removing a stale lock" in caplog.text and f"pid {first.pid}" in caplog.text
     assert not (run_dir / LOCK_NAME).exists()
     after = file_hashes(run_dir / "checkpoints")
     assert after["last.safetensors"] == before["last.safetensors"]  # no step left to run: unchanged
+
+
+def test_a_checkpoint_written_before_the_newer_keys_still_resumes(run_copy):
+    """Checkpoints of older deep-irl versions lack data.incomplete, data.max_array_gb and
+    overwrite; they ran as the defaults do, so resuming them is no change of experiment."""
+    from safetensors import safe_open
+    from safetensors.torch import save_file
+
+    path = run_copy / "checkpoints" / "last.safetensors"
+    with safe_open(str(path), framework="pt") as f:
+        meta = json.loads(f.metadata()["deep_irl"])
+        tensors = {k: f.get_tensor(k) for k in f.keys()}
+    for key in ("incomplete", "max_array_gb"):
+        del meta["config"]["data"][key]
+    del meta["config"]["overwrite"]
+    save_file(tensors, str(path), metadata={"deep_irl": json.dumps(meta)})
+    assert run(tiny("trainer.resume=true", "trainer.steps=5"), run_copy).metrics["steps"] == 5
+    with pytest.raises(RunDirError, match='data.incomplete: "truncate" -> "drop"'):
+        run(tiny("trainer.resume=true", "data.incomplete=drop"), run_copy)
+
+
+def test_a_requeued_slurm_job_takes_over_its_own_lock_from_another_node(run_copy, monkeypatch):
+    write_lock(run_copy, host="node17", pid=4242, slurm_job="987654")
+    monkeypatch.setenv("SLURM_JOB_ID", "987654")
+    assert run(tiny("trainer.resume=auto"), run_copy).metrics["steps"] == 4
+    write_lock(run_copy, host="node17", pid=4242, slurm_job="111")  # another job: not ours to break
+    with pytest.raises(RunDirError, match="on host node17"):
+        run(tiny("trainer.resume=auto"), run_copy)
+
+
+def test_a_refused_command_leaves_even_hydras_record_untouched(run_copy):
+    """Hydra writes DIR/.hydra/ and appends to DIR/train.log before a run can look: the command
+    checks the run directory before Hydra starts, so a refused one changes no file there."""
+    (run_copy / ".hydra").mkdir()
+    (run_copy / ".hydra" / "overrides.yaml").write_text("- debug=fast\n")
+    (run_copy / "train.log").write_text("the finished run's log\n")
+    before = file_hashes(run_copy)
+    for extra in ([], ["trainer.resume=true", "seed=3"]):
+        out = subprocess.run(
+            train_command(*TINY_RUN, f"hydra.run.dir={run_copy}", *extra),
+            capture_output=True,
+            text=True,
+            timeout=120,
+        )
+        assert out.returncode == 2, out.stdout[-2000:] + out.stderr[-2000:]
+        assert str(run_copy) in out.stdout and (
+            "holds a finished run" in out.stdout or "seed: 0 -> 3" in out.stdout
+        )
+    assert file_hashes(run_copy) == before

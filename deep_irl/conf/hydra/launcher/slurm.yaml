@@ -50,8 +50,9 @@ comment: null
 array_parallelism: 32
 # --- Requeue on timeout: Slurm signals the job signal_delay_s seconds before its time limit;
 # submitit then requeues it, at most max_num_timeout times. The requeued task reruns in the
-# same job directory: add trainer.resume=true so it continues from checkpoints/last.safetensors
-# (written every trainer.checkpoint_every steps) instead of starting over. 0: never requeue.
+# same job directory: add trainer.resume=auto so it continues from checkpoints/last.safetensors
+# (written every trainer.checkpoint_every steps) instead of starting over (the first run starts
+# fresh; the run lock of the killed incarnation is recognised by its SLURM_JOB_ID). 0: never requeue.
 signal_delay_s: 120
 max_num_timeout: 0
 # --- Shell lines run in the sbatch script before the job starts, e.g.
