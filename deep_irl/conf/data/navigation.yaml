@@ -7,3 +7,6 @@ max_maps: null           # use only the first maps of the file (tests, debugging
 world_gamma: null        # discount for EVD; null: the dataset's meta.gamma
 augment: none            # none | flips | d4: the training maps under the grid's symmetries (deep_irl/data/augment.py;
                          # valid for 4/8-connected moves and features without a direction)
+incomplete: truncate     # demonstrations that stop before their map's goal (cut short): truncate (their
+                         # likelihood up to where they stop) | drop (leave them out) | error (docs/reliability.md)
+max_array_gb: 4          # refuse a dataset array larger than this, before reading it (a damaged or hostile header)
