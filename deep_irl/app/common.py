@@ -195,10 +195,18 @@ def planner_kwargs(cfg: DictConfig) -> dict:
 
 # ---------------------------------------------------------------------- trained models
 def checkpoint_path(ckpt: str | os.PathLike) -> Path:
-    """A run directory or a .safetensors file -> the checkpoint file."""
+    """A run directory or a .safetensors file -> the checkpoint file. For a run directory that is
+    the run's selected model: ``best.safetensors`` when it trained with ``trainer.select=best``
+    (and has one), else ``last.safetensors``."""
     p = resolve_path(ckpt)
     if p.is_dir():
-        p = p / "checkpoints" / "last.safetensors"
+        folder = p / "checkpoints"
+        p = folder / "last.safetensors"
+        best = folder / "best.safetensors"
+        if best.exists() and p.exists():
+            trainer = read_metadata(p).get("config", {}).get("trainer", {})
+            if trainer.get("select") == "best":
+                p = best
     if not p.exists():
         raise FileNotFoundError(f"{p}: no checkpoint (pass a run directory or a .safetensors file)")
     return p

@@ -57,6 +57,8 @@ RESUME_MAY_CHANGE = (
     "trainer.image_maps",
     "trainer.checkpoint_every",
     "trainer.success_tolerance",
+    "trainer.select",
+    "trainer.early_stop_patience",
     "trainer.threads",
     "trainer.device",
     "data.max_array_gb",

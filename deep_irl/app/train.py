@@ -97,6 +97,11 @@ def fit_settings(cfg: DictConfig) -> FitSettings:
         image_maps=int(t.image_maps),
         checkpoint_every=int(t.checkpoint_every),
         planner=planner_kwargs(cfg),
+        lr=float(cfg.optim.lr),
+        lr_schedule=str(t.get("lr_schedule", "constant")),
+        lr_min_factor=float(t.get("lr_min_factor", 0.1)),
+        warmup_steps=int(t.get("warmup_steps", 0)),
+        early_stop_patience=int(t.get("early_stop_patience", 0)),
     )
 
 
@@ -217,7 +222,14 @@ def _run_locked(cfg: DictConfig, run_dir: Path, overrides: Sequence[str], job) -
             meta = load_checkpoint(start.checkpoint, model, optimizer, rng)
             step = int(meta["step"])
             history = meta["extra"].get("history", [])
-            apply_learning_rate(optimizer, float(cfg.optim.lr), step)
+            old_lr = float(meta["config"]["optim"]["lr"])
+            if old_lr != float(cfg.optim.lr):  # the loop sets every step's lr from the config's
+                log.info(
+                    "optim.lr %g -> %g from step %d (the checkpoint's is replaced)",
+                    old_lr,
+                    cfg.optim.lr,
+                    step,
+                )
             if best_ckpt.exists():
                 best.update(read_metadata(best_ckpt)["extra"].get("best", {}))
             log.info("resumed from %s at step %d", display_path(start.checkpoint), step)
@@ -241,14 +253,11 @@ def _run_locked(cfg: DictConfig, run_dir: Path, overrides: Sequence[str], job) -
         val_p = problems.get("val")
 
         def validate(net, at_step: int, final: bool) -> dict:
-            res = evaluate_on(net, val_p, final or bool(tcfg.eval_paths))
-            nll = float(res.get("nll", math.nan))
-            if math.isfinite(nll) and nll < best["val/nll"]:
-                best.update({"step": at_step, "val/nll": nll})
-                save(best_ckpt, at_step, history)
-            elif not math.isfinite(nll):
-                log.warning("step %d: validation NLL is %s; best.safetensors is left as it was", at_step, nll)
-            return res
+            return evaluate_on(net, val_p, final or bool(tcfg.eval_paths))
+
+        def on_best(at_step: int, nll: float) -> None:
+            best.update({"step": at_step, "val/nll": nll})
+            save(best_ckpt, at_step, history)
 
         try:
             step = fit_maxent(
@@ -263,6 +272,8 @@ def _run_locked(cfg: DictConfig, run_dir: Path, overrides: Sequence[str], job) -
                 validate=None if val_p is None else validate,
                 image_problem=val_p or train_p,
                 checkpoint=lambda s, h: save(last_ckpt, s, h),
+                on_best=on_best,
+                best=(best["step"], best["val/nll"]),
                 job=job,
             )
         except TrainingDiverged as e:
@@ -285,6 +296,15 @@ def _run_locked(cfg: DictConfig, run_dir: Path, overrides: Sequence[str], job) -
     metrics: dict = {"steps": step, "train_seconds": train_seconds, "run_dir": str(run_dir), **trained_on}
     if best["step"] is not None:
         metrics["best"] = {"step": best["step"], "val/nll": best["val/nll"], "checkpoint": str(best_ckpt)}
+    metrics["selected"] = {"model": "last", "step": step, "checkpoint": str(last_ckpt)}
+    if tcfg.get("select", "last") == "best" and best["step"] is not None:
+        load_checkpoint(best_ckpt, model, restore_torch_rng=False)
+        metrics["selected"] = {"model": "best", "step": best["step"], "checkpoint": str(best_ckpt)}
+        log.info(
+            "the reported model is the best by validation NLL: step %d (%s)",
+            best["step"],
+            display_path(best_ckpt),
+        )
     for name in ("val", "test"):
         if name in problems:
             metrics.update({f"{name}/{k}": v for k, v in evaluate_on(model, problems[name]).items()})
@@ -301,24 +321,10 @@ def _run_locked(cfg: DictConfig, run_dir: Path, overrides: Sequence[str], job) -
         Path(tmp).write_text(
             json.dumps({"metrics": metrics, "history": history[-200:], **extra}, indent=2, default=float)
         )
-    _print_summary(metrics, run_dir, last_ckpt, logger.log_dir)
+    _print_summary(metrics, run_dir, Path(metrics["selected"]["checkpoint"]), logger.log_dir)
     job.barrier()
     job.close()
     return TrainResult(metrics, model, problems, run_dir, history)
-
-
-def apply_learning_rate(optimizer: torch.optim.Optimizer, lr: float, step: int) -> None:
-    """Resume with the config's ``optim.lr``: the restored optimiser state carries the old one."""
-    old = {float(g["lr"]) for g in optimizer.param_groups}
-    if old != {lr}:
-        for g in optimizer.param_groups:
-            g["lr"] = lr
-        log.info(
-            "optim.lr %s -> %g from step %d (the checkpoint's learning rate is replaced)",
-            sorted(old),
-            lr,
-            step,
-        )
 
 
 def _kept(last: Path, best: Path) -> str:

@@ -39,6 +39,7 @@ from deep_irl.training.tb import Logger
 log = logging.getLogger("deep_irl.train")
 
 OBJECTIVES = ("visitation", "likelihood")
+SCHEDULES = ("constant", "cosine")
 
 
 @dataclass
@@ -57,10 +58,33 @@ class FitSettings:
     image_maps: int = 3
     checkpoint_every: int = 0
     planner: dict = field(default_factory=dict)  # soft_value_iteration options (method, compile)
+    lr: float | None = None  # the base learning rate the schedule scales (None: leave the optimiser's)
+    lr_schedule: str = "constant"  # constant | cosine (to lr * lr_min_factor at the last step)
+    lr_min_factor: float = 0.1
+    warmup_steps: int = 0  # linear warm-up from lr / warmup_steps
+    early_stop_patience: int = 0  # stop after this many validations without a better val NLL (0: never)
 
     def __post_init__(self) -> None:
         if self.objective not in OBJECTIVES:
             raise ValueError(f"objective must be one of {OBJECTIVES}, got {self.objective!r}")
+        if self.lr_schedule not in SCHEDULES:
+            raise ValueError(f"lr_schedule must be one of {SCHEDULES}, got {self.lr_schedule!r}")
+
+    def lr_factor(self, step: int) -> float:
+        """The schedule's factor for the update of step ``step + 1`` (a pure function of the step,
+        so a resumed run follows the same schedule)."""
+        if self.warmup_steps and step < self.warmup_steps:
+            return (step + 1) / self.warmup_steps
+        if self.lr_schedule == "constant":
+            return 1.0
+        span = max(self.steps - self.warmup_steps - 1, 1)
+        t = min(max(step - self.warmup_steps, 0) / span, 1.0)
+        return self.lr_min_factor + (1.0 - self.lr_min_factor) * 0.5 * (1.0 + math.cos(math.pi * t))
+
+
+def validations_since(history: list, step: int | None) -> int:
+    """How many validations in ``history`` came after step ``step`` (all of them when None)."""
+    return sum(1 for row in history if "val/nll" in row and (step is None or row["step"] > step))
 
 
 class TrainingDiverged(RuntimeError):
@@ -106,9 +130,11 @@ def check_finite_weights(step: int, model: torch.nn.Module, loss: float, optimiz
         )
 
 
-# validate(net, step, final) -> {metric: value}; checkpoint(step, history) -> None
+# validate(net, step, final) -> {metric: value}; checkpoint(step, history) -> None;
+# on_best(step, val_nll) -> None when a validation beats the best validation NLL so far
 Validate = Callable[[torch.nn.Module, int, bool], dict]
 Checkpoint = Callable[[int, list], None]
+OnBest = Callable[[int, float], None]
 
 
 def objective_step(
@@ -176,6 +202,8 @@ def fit_maxent(
     validate: Validate | None = None,
     image_problem: Problem | None = None,
     checkpoint: Checkpoint | None = None,
+    on_best: OnBest | None = None,
+    best: tuple[int | None, float] = (None, math.inf),
     job: distributed.Dist | None = None,
 ) -> int:
     """Deep MaxEnt IRL steps from ``step`` until ``settings.steps``; returns the last step.
@@ -184,7 +212,10 @@ def fit_maxent(
     plans its share; rank 0 alone validates, logs images, checkpoints and prints progress.
     ``history`` (a list) receives one row per step: loss, visitation L1, gradient norm, and the
     validation metrics at validation steps. Raises :class:`TrainingDiverged` on a non-finite
-    loss, gradient or weight (before that step's update and checkpoint).
+    loss, gradient or weight (before that step's update and checkpoint). With
+    ``settings.early_stop_patience`` the loop ends early (a last checkpoint is written) once that
+    many validations in a row bring no better validation NLL. ``best`` is the (step, validation
+    NLL) of the best model so far (a resumed run passes its own); ``on_best`` hears of each better one.
     """
     job = job or distributed.Dist()
     logger = logger or Logger(None)
@@ -193,7 +224,16 @@ def fit_maxent(
     n_steps = int(settings.steps)
     batch_maps = min(int(settings.batch_maps), problem.n_maps)
     t_last, s_last = time.perf_counter(), step
+    best_step, best_nll = best
+    since_best = validations_since(history, best_step)
+    if settings.early_stop_patience and job.enabled:
+        raise ValueError(
+            "early stopping runs in one process (only rank 0 validates); set early_stop_patience=0"
+        )
     while step < n_steps:
+        if settings.lr is not None:
+            for g in optimizer.param_groups:
+                g["lr"] = float(settings.lr) * settings.lr_factor(step)
         idx = np.sort(rng.choice(problem.n_maps, size=batch_maps, replace=False))  # same on every rank
         batch = problem.batch(job.share(idx))
         t0 = time.perf_counter()
@@ -237,10 +277,30 @@ def fit_maxent(
         if not job.is_main:
             continue  # rank 0 evaluates, logs and checkpoints
         last = step == n_steps
+        stop = False
         if validate is not None and settings.eval_every and (step % int(settings.eval_every) == 0 or last):
             res = validate(net, step, last)
             logger.scalars({f"val/{k}": v for k, v in res.items() if isinstance(v, float)}, step)
             row.update({f"val/{k}": v for k, v in res.items()})
+            nll = float(res.get("nll", math.nan))
+            if math.isfinite(nll) and nll < best_nll:
+                best_nll, since_best = nll, 0
+                if on_best is not None:
+                    on_best(step, nll)
+            else:
+                since_best += 1
+                if not math.isfinite(nll):
+                    log.warning("step %d: validation NLL is %s; the best model so far is kept", step, nll)
+            if settings.early_stop_patience and since_best >= settings.early_stop_patience and not last:
+                stop = True
+                log.info(
+                    "step %d: no better validation NLL in %d validations (best %.4g): stopping early",
+                    step,
+                    since_best,
+                    best_nll,
+                )
+        logger.scalars({"train/lr": _learning_rate(optimizer)}, step)
+        last = last or stop
         if (
             image_problem is not None
             and settings.image_every
@@ -272,6 +332,8 @@ def fit_maxent(
                 extra,
             )
             t_last, s_last = now, step
+        if stop:
+            break
     return step
 
 

@@ -170,7 +170,7 @@ def test_a_diverging_run_exits_non_zero_and_keeps_finite_checkpoints(run_copy):
         timeout=300,
     )
     assert out.returncode == 3, out.stdout[-2000:] + out.stderr[-2000:]
-    assert "optim.lr [0.01] -> 1e+12" in out.stdout  # the new learning rate was applied
+    assert "optim.lr 0.01 -> 1e+12" in out.stdout  # the new learning rate was applied
     assert "training diverged at step" in out.stdout and "learning rate 1e+12" in out.stdout
     assert "Kept:" in out.stdout and "best.safetensors" in out.stdout
     assert file_hashes(run_copy / "checkpoints") == before

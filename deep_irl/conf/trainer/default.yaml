@@ -12,6 +12,12 @@ checkpoint_every: 100
 resume: false         # true: continue from <run dir>/checkpoints/last.safetensors (an error if there is none);
                       # auto: resume when it exists, else start; false: start (refused if the dir holds a run)
 grad_clip: null
+lr_schedule: constant   # constant | cosine: optim.lr decays to lr_min_factor x optim.lr at the last step
+lr_min_factor: 0.1
+warmup_steps: 0         # linear warm-up of the learning rate over the first steps
+early_stop_patience: 0  # stop after this many validations (every eval_every steps) without a better val NLL; 0: never
+select: last            # the model a run reports and exports: last (the last step) | best (best val NLL,
+                        # checkpoints/best.safetensors)
 objective: visitation   # visitation: MaxEnt gradient D - D_E (fast, no graph) | likelihood: exact demo NLL by autograd
 reward_l2: 0.0         # penalty on the mean squared reward per map (keeps the loss bounded with stochastic dynamics)
 device: cpu           # cpu | cuda | auto
