@@ -12,10 +12,10 @@ import time
 
 import numpy as np
 
-from deep_irl.data import GridDataset
-from deep_irl.data.worlds import make_binaryworld, make_navigation, make_objectworld
+from deep_irl.data import load_dataset
+from deep_irl.data.worlds import make_binaryworld, make_car_lattice, make_navigation, make_objectworld
 
-WORLDS = ("objectworld", "binaryworld", "navigation")
+WORLDS = ("objectworld", "binaryworld", "navigation", "car_lattice")
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
@@ -42,16 +42,19 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     g.add_argument(
         "--paths-per-goal", type=int, nargs=2, default=(1, 4), metavar=("MIN", "MAX"), help="default: 1 4"
     )
+    g = p.add_argument_group("car lattice")
+    g.add_argument("--car-terrains", type=int, default=20, help="terrain maps (default: 20)")
+    g.add_argument("--car-size", type=int, default=24, help="map side in cells (default: 24)")
     return p.parse_args(argv)
 
 
-def summary(name: str, ds: GridDataset, path: str, seconds: float) -> str:
+def summary(name: str, ds, path: str, seconds: float) -> str:
     """One line per dataset: maps, trajectories, lengths, file size and generation time."""
-    lengths = np.array([len(t) for t in ds.trajectories])
+    lengths = np.array([len(t) for t in getattr(ds, "trajectories", getattr(ds, "paths", []))])
     shapes = {tuple(p.shape) for p in ds.passable}
     return (
         f"{name:12s} {ds.n_maps:4d} maps {sorted(shapes)}, {len(ds):5d} trajectories "
-        f"(length {lengths.min()}-{lengths.max()}, mean {lengths.mean():.1f}), {ds.n_channels} channels, "
+        f"(length {lengths.min()}-{lengths.max()}, mean {lengths.mean():.1f}), {len(ds.feature_names)} channels, "
         f"{os.path.getsize(path) / 1e6:.2f} MB -> {path} ({seconds:.1f} s)"
     )
 
@@ -70,13 +73,14 @@ def main(argv: list[str] | None = None) -> None:
         "navigation": lambda: make_navigation(
             args.nav_terrains, args.nav_size, args.goals_per_terrain, tuple(args.paths_per_goal), args.seed
         ),
+        "car_lattice": lambda: make_car_lattice(args.car_terrains, args.car_size, 4, (1, 3), args.seed),
     }
     for name in args.only:
         t0 = time.perf_counter()
         ds = makers[name]()
         path = os.path.join(args.out, f"{name}.npz")
         ds.save(path)
-        GridDataset.load(path)
+        load_dataset(path)
         print(summary(name, ds, path, time.perf_counter() - t0))
 
 

@@ -154,12 +154,21 @@ def run_config(path: Path) -> DictConfig:
     return OmegaConf.create(read_metadata(path)["config"])
 
 
+def instantiate_model(model_cfg: DictConfig, in_channels: int, extra: dict | None = None) -> RewardNet:
+    """The configured reward network. ``extra`` (a dataset's ``model_kwargs``, e.g. a lattice's
+    primitives) is passed as objects, past OmegaConf (which would turn dataclasses into configs)."""
+    if not extra:
+        return hydra.utils.instantiate(model_cfg, in_channels=in_channels)
+    return hydra.utils.instantiate(model_cfg, in_channels=in_channels, _partial_=True)(**extra)
+
+
 def load_trained(
-    ckpt: str | os.PathLike, in_channels: int, device: str | torch.device = "cpu"
+    ckpt: str | os.PathLike, in_channels: int, device: str | torch.device = "cpu", **model_kwargs
 ) -> tuple[RewardNet, DictConfig]:
-    """Rebuild the reward network of a checkpoint and load its weights: (model in eval mode, run config)."""
+    """Rebuild the reward network of a checkpoint and load its weights: (model in eval mode, run config).
+    ``model_kwargs``: what the network needs besides the channels (a dataset's ``model_kwargs``)."""
     path = checkpoint_path(ckpt)
     cfg = run_config(path)
-    model = hydra.utils.instantiate(cfg.model, in_channels=in_channels)
+    model = instantiate_model(cfg.model, in_channels, model_kwargs)
     load_checkpoint(path, model, restore_torch_rng=False)
     return model.to(device).eval(), cfg

@@ -56,7 +56,7 @@ def run_eval(cfg: DictConfig) -> dict:
             raise ConfigError(f"deep-irl-eval: split={cfg.split} does not exist in this run's data.split")
         ds = parts[cfg.split]
     problem = problem_from_cfg(ds, run_cfg, device)
-    model, _ = load_trained(path, problem.n_channels, device)
+    model, _ = load_trained(path, problem.n_channels, device, **getattr(ds, "model_kwargs", {}))
     metrics = evaluate(
         model,
         problem,

@@ -36,6 +36,7 @@ from omegaconf import DictConfig, OmegaConf, open_dict
 
 from deep_irl.app.common import (
     CONF_DIR,
+    instantiate_model,
     canonical_path,
     display_path,
     load_splits,
@@ -71,7 +72,7 @@ class TrainResult:
 
 def build_model(cfg: DictConfig, problem: Problem) -> RewardNet:
     """The configured reward network, its feature normalisation fitted on ``problem``'s maps."""
-    model = hydra.utils.instantiate(cfg.model, in_channels=problem.n_channels)
+    model = instantiate_model(cfg.model, problem.n_channels, getattr(problem.dataset, "model_kwargs", {}))
     model.fit_normalization(problem.features, problem.mdp.state_mask)
     return model
 

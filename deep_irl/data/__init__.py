@@ -10,6 +10,7 @@ from deep_irl.data.dataset import (
     load_dataset,
     split_indices,
 )
+from deep_irl.data.lattice_paths import LatticePathDataset
 from deep_irl.data.problem import Batch, Problem
 
 __all__ = [
@@ -19,6 +20,7 @@ __all__ = [
     "DatasetError",
     "GridDataset",
     "LatticeDataset",
+    "LatticePathDataset",
     "atomic_savez",
     "load_dataset",
     "split_indices",

@@ -26,6 +26,8 @@ from deep_irl.mdp import MOVES_4, MOVES_8, GridMDP, TabularMDP, pad_maps
 from deep_irl.planning import Trajectories
 
 FORMAT_VERSION = 1
+#: Further dataset kinds by their file's ``kind`` (modules of this package register themselves).
+KINDS: dict[str, type] = {}
 
 
 class DatasetError(ValueError):
@@ -699,7 +701,7 @@ class LatticeDataset:
         )
 
 
-def load_dataset(path: str | os.PathLike) -> GridDataset | LatticeDataset:
+def load_dataset(path: str | os.PathLike):
     """Load either kind of dataset, by the file's ``kind``."""
     z = _open(path)
     kind = str(z["kind"]) if "kind" in z else "?"
@@ -707,7 +709,9 @@ def load_dataset(path: str | os.PathLike) -> GridDataset | LatticeDataset:
         return GridDataset.load(path)
     if kind == "lattice":
         return LatticeDataset.load(path)
-    raise DatasetError(f"{path}: unknown dataset kind {kind!r}. Expected 'grid' or 'lattice'.")
+    if kind in KINDS:
+        return KINDS[kind].load(path)
+    raise DatasetError(f"{path}: unknown dataset kind {kind!r}. Expected one of {['grid', 'lattice', *KINDS]}.")
 
 
 def _group_split(n: int, groups: np.ndarray | None, fractions: Sequence[float], seed: int) -> list[list[int]]:

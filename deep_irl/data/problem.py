@@ -14,7 +14,7 @@ import numpy as np
 import torch
 
 from deep_irl.data.dataset import GridDataset, LatticeDataset
-from deep_irl.mdp import GridMDP, TabularMDP
+from deep_irl.mdp import GridMDP, StateLatticeMDP, TabularMDP
 from deep_irl.planning import Starts, Trajectories
 
 
@@ -23,7 +23,7 @@ class Batch:
     """Maps ``index`` of a problem: MDP, features, demos (map index re-numbered 0..B-1)."""
 
     index: torch.Tensor
-    mdp: GridMDP | TabularMDP
+    mdp: GridMDP | TabularMDP | StateLatticeMDP
     features: torch.Tensor
     demos: Trajectories
     expert: torch.Tensor
@@ -50,7 +50,8 @@ class Problem:
     """A dataset (split) ready for planning.
 
     Args:
-        dataset: a :class:`GridDataset` or :class:`LatticeDataset`.
+        dataset: a :class:`GridDataset`, :class:`LatticeDataset` or
+            :class:`~deep_irl.data.lattice_paths.LatticePathDataset` (kind ``"lattice_paths"``).
         horizon: ``"demos"`` (finite, T = the longest demonstration of each batch; each
             demonstration enters at step T - L), an int T, or None (discounted).
         gamma: the planner's discount (1.0 with a finite horizon unless given).
@@ -76,7 +77,9 @@ class Problem:
         align: str = "end",
     ) -> None:
         self.dataset = dataset
-        self.kind = "grid" if isinstance(dataset, GridDataset) else "lattice"
+        self.kind = "grid" if isinstance(dataset, GridDataset) else getattr(dataset, "kind", "lattice")
+        # State-action rewards (lattice paths) need expert visitations per action.
+        self.per_action = bool(getattr(dataset, "state_action", False))
         self.device = torch.device(device)
         self.horizon_mode = horizon
         if horizon is None and (gamma is None or gamma >= 1.0):
@@ -98,9 +101,9 @@ class Problem:
             self.true_reward = dataset.reward_tensor(device=self.device)
             self.cell_size = np.asarray(dataset.cell_size, dtype=np.float64)
         else:
-            tr = dataset.true_reward
+            tr = getattr(dataset, "true_reward", None)
             self.true_reward = None if tr is None else torch.from_numpy(tr.astype(np.float32)).to(self.device)
-            self.cell_size = np.ones(dataset.n_maps)
+            self.cell_size = np.asarray(getattr(dataset, "cell_size", np.ones(dataset.n_maps)), dtype=np.float64)
         self.n_maps = dataset.n_maps
         if isinstance(horizon, int) and self.demos.max_length > horizon:
             raise ValueError(
@@ -148,7 +151,7 @@ class Problem:
         if len(demos) == 0:
             raise ValueError(f"maps {idx.tolist()} hold no demonstrations")
         horizon = self.batch_horizon(demos)
-        expert = demos.visitation(mdp, gamma=self.gamma, dtype=self.features.dtype)
+        expert = demos.visitation(mdp, gamma=self.gamma, per_action=self.per_action, dtype=self.features.dtype)
         starts = demos.starts(mdp, horizon)
         true_reward = None if self.true_reward is None else self.true_reward[idx]
         return Batch(

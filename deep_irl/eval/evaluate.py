@@ -13,6 +13,7 @@ import numpy as np
 import torch
 
 from deep_irl.data import Problem
+from deep_irl.eval.lattice import evaluate_lattice_paths
 from deep_irl.eval.metrics import (
     demo_nll,
     expected_value_difference,
@@ -36,6 +37,15 @@ def evaluate(
     success_tolerance: float = 0.1,
 ) -> dict:
     """Metrics of ``model`` on ``problem`` (means over demonstrations / maps)."""
+    if problem.kind == "lattice_paths":  # car-like paths on a pose lattice: deep_irl.eval.lattice
+        return evaluate_lattice_paths(
+            model,
+            problem,
+            batch_size=batch_size,
+            planner_kwargs=planner_kwargs,
+            success_tolerance=success_tolerance,
+            paths=paths,
+        )
     model.eval()
     kw = planner_kwargs or {}
     nll_sum, n_demos, l1_sum, evd_sum, acc_hits, acc_n = 0.0, 0, 0.0, 0.0, 0, 0

@@ -4,6 +4,8 @@
 * :func:`make_binaryworld` -- BinaryWorld (Wulfmeier et al. 2015): counts of blue neighbours.
 * :func:`make_navigation` -- procedural outdoor maps with a hidden traversal cost and least-cost
   expert paths to a goal.
+* :func:`make_car_lattice` -- the same terrain driven by a car on a (x, y, heading) state lattice
+  (a :class:`~deep_irl.data.lattice_paths.LatticePathDataset`).
 
 Each module also exposes the pure feature and reward functions, so hand-built maps can be checked.
 """
@@ -14,6 +16,7 @@ from deep_irl.data.worlds.binaryworld import (
     binaryworld_reward,
     make_binaryworld,
 )
+from deep_irl.data.worlds.car import CarPenalties, car_primitives, make_car_lattice
 from deep_irl.data.worlds.navigation import (
     NavigationCost,
     generate_terrain,
@@ -30,6 +33,9 @@ from deep_irl.data.worlds.objectworld import (
 )
 
 __all__ = [
+    "CarPenalties",
+    "car_primitives",
+    "make_car_lattice",
     "NavigationCost",
     "binaryworld_feature_names",
     "binaryworld_features",

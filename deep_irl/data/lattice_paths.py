@@ -1,0 +1,415 @@
+"""Lattice-path datasets (``kind = "lattice_paths"``): car-like demonstrations on grid maps.
+
+A :class:`LatticePathDataset` holds N maps (cell features (C, H, W), passable, goal cells or goal
+poses, optionally the hidden true cell cost and true primitive penalties) and the primitive set
+(the file's JSON and its SHA-256 travel inside the dataset). A demonstration is a sequence of
+poses with the primitive taken at each: (L, 4) int rows (heading, row, col, action), the last
+action -1. Loading validates every step: a step must be an *available* primitive from the previous
+pose (all its swept cells on the map and passable) that leads to the next pose, and no pose may be
+a dead end (docs/car_lattice.md). Same versioned ``.npz`` conventions as :mod:`deep_irl.data.dataset`.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+import torch
+
+from deep_irl.data.dataset import (
+    FORMAT_VERSION,
+    KINDS,
+    DatasetError,
+    GridDataset,
+    _check_header,
+    _group_split,
+    _json_dumps,
+    _json_loads,
+    _open,
+    _require,
+    atomic_savez,
+)
+from deep_irl.mdp import MOVES_8, StateLatticeMDP, pad_maps
+from deep_irl.mdp.primitives import FEATURE_NAMES, PrimitiveError, PrimitiveSet, parse_primitives
+from deep_irl.planning import Trajectories
+
+KIND = "lattice_paths"
+
+
+@dataclass
+class LatticePathDataset:
+    """Grid maps with car-like (pose, primitive) demonstrations.
+
+    Attributes:
+        features: N float32 (C, H_i, W_i); passable: N bool (H_i, W_i); feature_names (C,).
+        primitives: the :class:`~deep_irl.mdp.primitives.PrimitiveSet` the car drives.
+        paths: int (L, 4) rows (heading, row, col, action); the last action is -1.
+        traj_map: (n,) map of each path.
+        goal_cells: optional N bool (H_i, W_i): terminal cells, any heading.
+        goal_poses: optional N bool (K, H_i, W_i): terminal poses.
+        true_cell_cost: optional N float (H_i, W_i); true_weights: optional (F,) true primitive
+            penalties (the car world's; for evaluation).
+        cell_size (N,) metres per cell (the primitives' grid resolution); origin (N, 2).
+        stay: the MDP has the *stay* action.
+    """
+
+    features: list[np.ndarray]
+    passable: list[np.ndarray]
+    feature_names: list[str]
+    primitives: PrimitiveSet
+    paths: list[np.ndarray]
+    traj_map: np.ndarray
+    goal_cells: list[np.ndarray] | None = None
+    goal_poses: list[np.ndarray] | None = None
+    true_cell_cost: list[np.ndarray] | None = None
+    true_weights: np.ndarray | None = None
+    cell_size: np.ndarray | None = None
+    origin: np.ndarray | None = None
+    stay: bool = False
+    feature_units: list[str] | None = None
+    map_group: np.ndarray | None = None
+    meta: dict = field(default_factory=dict)
+    source: str = "<memory>"
+
+    kind = KIND
+    state_action = True  # the lattice reward is per (pose, primitive): expert visitations per action
+
+    def __post_init__(self) -> None:
+        n = len(self.features)
+        self.traj_map = np.asarray(self.traj_map, dtype=np.int64).reshape(-1)
+        if self.map_group is not None:
+            self.map_group = np.asarray(self.map_group, dtype=np.int64).reshape(-1)
+        self.cell_size = np.asarray(
+            np.full(n, self.primitives.grid_resolution) if self.cell_size is None else self.cell_size,
+            dtype=np.float64,
+        ).reshape(-1)
+        self.origin = np.asarray(np.zeros((n, 2)) if self.origin is None else self.origin, dtype=np.float64)
+        if self.true_weights is not None:
+            self.true_weights = np.asarray(self.true_weights, dtype=np.float64)
+        self.validate()
+
+    # ------------------------------------------------------------------ facts
+    @property
+    def n_maps(self) -> int:
+        return len(self.features)
+
+    def __len__(self) -> int:
+        return len(self.paths)
+
+    def __repr__(self) -> str:
+        return (
+            f"LatticePathDataset({self.source!r}: {self.n_maps} maps, {len(self)} paths, "
+            f"{self.primitives.n_headings} headings, {len(self.primitives)} primitives)"
+        )
+
+    @property
+    def model_kwargs(self) -> dict:
+        """What a lattice reward needs besides the channel count (the app passes it on)."""
+        return {"primitives": self.primitives, "stay": self.stay}
+
+    def _fail(self, what: str, fix: str) -> None:
+        raise DatasetError(f"{self.source}: {what}. {fix}")
+
+    # ------------------------------------------------------------------ validation
+    def validate(self) -> None:
+        n, C = self.n_maps, len(self.feature_names)
+        K = self.primitives.n_headings
+        if n == 0:
+            self._fail("the dataset holds no maps", "Add at least one map.")
+        if not self.paths:
+            self._fail("the dataset holds no paths", "Add at least one demonstration.")
+        if len(self.passable) != n:
+            self._fail(f"{len(self.passable)} passable masks for {n} maps", "Give one mask per map.")
+        if self.cell_size.shape != (n,) or not np.allclose(self.cell_size, self.primitives.grid_resolution):
+            self._fail(
+                f"cell_size {self.cell_size.tolist()[:3]}... differs from the primitives' grid_resolution "
+                f"{self.primitives.grid_resolution}",
+                "Use primitives generated for the maps' resolution.",
+            )
+        if self.origin.shape != (n, 2):
+            self._fail("origin must be (N, 2) metres", "Give each map's lower-left corner.")
+        for i in range(n):
+            f, p = self.features[i], self.passable[i]
+            if not isinstance(f, np.ndarray) or f.ndim != 3 or f.shape[0] != C or not np.issubdtype(f.dtype, np.floating):
+                self._fail(f"map {i}: features must be float ({C}, H, W)", "Store features channel-first.")
+            if not np.all(np.isfinite(f)):
+                self._fail(f"map {i}: features hold NaN/inf", "Replace them before saving.")
+            if not isinstance(p, np.ndarray) or p.dtype != bool or p.shape != f.shape[1:]:
+                self._fail(f"map {i}: passable must be bool {f.shape[1:]}", "Give a mask of the map's size.")
+            for name, arrs, shape in (
+                ("goal_cells", self.goal_cells, p.shape),
+                ("goal_poses", self.goal_poses, (K, *p.shape)),
+                ("true_cell_cost", self.true_cell_cost, p.shape),
+            ):
+                if arrs is None:
+                    continue
+                if len(arrs) != n or arrs[i].shape != shape:
+                    self._fail(f"map {i}: {name} must have shape {shape}", f"Give one {name} array per map.")
+            if self.true_cell_cost is not None and (
+                not np.all(np.isfinite(self.true_cell_cost[i][p])) or np.any(self.true_cell_cost[i][p] < 0)
+            ):
+                self._fail(f"map {i}: true_cell_cost must be finite and >= 0 on passable cells", "Fix it.")
+        if self.true_weights is not None and self.true_weights.shape != (len(FEATURE_NAMES),):
+            self._fail(f"true_weights must hold {len(FEATURE_NAMES)} values {FEATURE_NAMES}", "Fix it.")
+        if self.traj_map.shape != (len(self.paths),):
+            self._fail("one map index per path is needed", "Fix traj_map.")
+        mdp = self.mdp()
+        K_, Hp, Wp = mdp.state_shape
+        avail = mdp.available.cpu().numpy()
+        state = mdp.state_mask.cpu().numpy()
+        term = mdp.terminal.cpu().numpy()
+        kk, dr, dc = (t.cpu().numpy() for t in mdp.action_targets())
+        A = mdp.n_actions
+        for j, path in enumerate(self.paths):
+            m = int(self.traj_map[j])
+            where = f"path {j}"
+            if not 0 <= m < n:
+                self._fail(f"{where} names map {m}, outside 0..{n - 1}", "Fix its map index.")
+            if not isinstance(path, np.ndarray) or path.ndim != 2 or path.shape[1] != 4 or not len(path):
+                self._fail(f"{where}: steps must be a non-empty (L, 4) array (heading, row, col, action)", "Fix it.")
+            if not np.issubdtype(path.dtype, np.integer):
+                self._fail(f"{where}: steps have dtype {path.dtype}", "Store them as integers.")
+            H, W = self.passable[m].shape
+            for s, (k, r, c, a) in enumerate(path.tolist()):
+                at = f"{where} step {s}: pose (heading {k}, row {r}, col {c})"
+                if not (0 <= k < K and 0 <= r < H and 0 <= c < W):
+                    self._fail(f"{at} is off map {m} ({K} headings, {H} x {W})", "Snap the path to the lattice.")
+                if not self.passable[m][r, c]:
+                    self._fail(f"{at} is on an impassable cell of map {m}", "Fix the path.")
+                if not state[m, k, r, c]:
+                    self._fail(f"{at} is a dead end: no primitive sequence drives on from it", "Fix the path.")
+                last = s == len(path) - 1
+                if term[m, k, r, c] and not last:
+                    self._fail(f"{at} reaches a goal but the path goes on", "End paths at their goal.")
+                if last:
+                    if a != -1:
+                        self._fail(f"{at}: the last step's action is {a}", "Give -1 for the last pose.")
+                    continue
+                if not 0 <= a < A or not avail[m, a, k, r, c]:
+                    self._fail(
+                        f"{at}: action {a} is not an available primitive there (a swept cell is off the map "
+                        "or impassable, or it leads to a dead end)",
+                        "Snap the path to primitives the map allows.",
+                    )
+                nxt = (int(kk[k, a]), r + int(dr[k, a]), c + int(dc[k, a]))
+                if tuple(path[s + 1, :3].tolist()) != nxt:
+                    self._fail(
+                        f"{at}: action {a} leads to {nxt}, not to the next pose {tuple(path[s + 1, :3].tolist())}",
+                        "Fix the action or the poses.",
+                    )
+        del K_, Hp, Wp
+
+    # ------------------------------------------------------------------ subsets
+    def subset(self, map_indices: Sequence[int]) -> LatticePathDataset:
+        idx = [int(i) for i in map_indices]
+        new = {m: k for k, m in enumerate(idx)}
+        keep = [j for j in range(len(self)) if int(self.traj_map[j]) in new]
+        pick = lambda xs: None if xs is None else [xs[i] for i in idx]  # noqa: E731
+        return LatticePathDataset(
+            features=[self.features[i] for i in idx],
+            passable=[self.passable[i] for i in idx],
+            feature_names=list(self.feature_names),
+            primitives=self.primitives,
+            paths=[self.paths[j] for j in keep],
+            traj_map=np.array([new[int(self.traj_map[j])] for j in keep], dtype=np.int64),
+            goal_cells=pick(self.goal_cells),
+            goal_poses=pick(self.goal_poses),
+            true_cell_cost=pick(self.true_cell_cost),
+            true_weights=self.true_weights,
+            cell_size=self.cell_size[idx],
+            origin=self.origin[idx],
+            stay=self.stay,
+            feature_units=self.feature_units,
+            map_group=None if self.map_group is None else self.map_group[idx],
+            meta=dict(self.meta),
+            source=self.source,
+        )
+
+    def split(self, fractions: Sequence[float] = (0.7, 0.15, 0.15), seed: int = 0) -> tuple[LatticePathDataset, ...]:
+        """Split by map (or by ``map_group``), as :meth:`GridDataset.split`."""
+        return tuple(self.subset(ix) for ix in _group_split(self.n_maps, self.map_group, fractions, seed))
+
+    # ------------------------------------------------------------------ planner tensors
+    def mdp(self, map_indices: Sequence[int] | None = None, device: str | torch.device = "cpu") -> StateLatticeMDP:
+        """A padded :class:`StateLatticeMDP` of the maps (all by default)."""
+        idx = range(self.n_maps) if map_indices is None else [int(i) for i in map_indices]
+        passable = pad_maps([torch.from_numpy(self.passable[i]) for i in idx]).to(device)
+        gc = gp = None
+        if self.goal_cells is not None:
+            gc = pad_maps([torch.from_numpy(self.goal_cells[i]) for i in idx]).to(device)
+        if self.goal_poses is not None:
+            gp = pad_maps([torch.from_numpy(self.goal_poses[i]) for i in idx]).to(device)
+        return StateLatticeMDP(passable, self.primitives, goals=gp, goal_cells=gc, stay=self.stay)
+
+    def feature_tensor(self, map_indices: Sequence[int] | None = None, device: str | torch.device = "cpu"):
+        idx = range(self.n_maps) if map_indices is None else [int(i) for i in map_indices]
+        return pad_maps([torch.from_numpy(self.features[i].astype(np.float32)) for i in idx], value=0.0).to(device)
+
+    def trajectory_tensor(self, map_indices: Sequence[int] | None = None, device: str | torch.device = "cpu"):
+        """Paths as :class:`Trajectories`: flat poses (k * H + r) * W + c of the padded batch, actions."""
+        idx = list(range(self.n_maps)) if map_indices is None else [int(i) for i in map_indices]
+        pos = {m: k for k, m in enumerate(idx)}
+        H = max(self.passable[i].shape[0] for i in idx)
+        W = max(self.passable[i].shape[1] for i in idx)
+        states, batch, actions = [], [], []
+        for j, path in enumerate(self.paths):
+            m = int(self.traj_map[j])
+            if m in pos:
+                states.append(((path[:, 0] * H + path[:, 1]) * W + path[:, 2]).tolist())
+                actions.append(path[:, 3].tolist())
+                batch.append(pos[m])
+        if not states:
+            raise DatasetError(f"{self.source}: no paths on maps {idx}")
+        return Trajectories.from_lists(states, batch, actions, device)
+
+    # ------------------------------------------------------------------ disk
+    def save(self, path: str | os.PathLike) -> None:
+        """Write the dataset to ``path`` (.npz) atomically."""
+        shapes = np.array([p.shape for p in self.passable], dtype=np.int64)
+        arrays = {
+            "format_version": np.array(FORMAT_VERSION),
+            "kind": np.array(KIND),
+            "feature_names": np.array(self.feature_names, dtype=str),
+            "map_shape": shapes,
+            "features": pad_maps([torch.from_numpy(f.astype(np.float32)) for f in self.features], 0.0).numpy(),
+            "passable": pad_maps([torch.from_numpy(p) for p in self.passable]).numpy(),
+            "primitives_json": np.array(self.primitives.dumps()),
+            "primitives_sha256": np.array(self.primitives.sha256),
+            "cell_size": self.cell_size,
+            "origin": self.origin,
+            "stay": np.array(self.stay),
+            "traj_map": self.traj_map,
+            "traj_offsets": np.cumsum([0] + [len(t) for t in self.paths]).astype(np.int64),
+            "traj_steps": np.concatenate(self.paths).astype(np.int64),
+            "meta_json": np.array(_json_dumps(self.meta)),
+        }
+        for name in ("goal_cells", "goal_poses", "true_cell_cost"):
+            arrs = getattr(self, name)
+            if arrs is not None:
+                t = [torch.from_numpy(np.asarray(a)) for a in arrs]
+                arrays[name] = pad_maps(t, False if t[0].dtype == torch.bool else 0.0).numpy()
+        if self.true_weights is not None:
+            arrays["true_weights"] = self.true_weights
+        if self.feature_units is not None:
+            arrays["feature_units"] = np.array(self.feature_units, dtype=str)
+        if self.map_group is not None:
+            arrays["map_group"] = self.map_group
+        atomic_savez(path, arrays)
+
+    @classmethod
+    def load(cls, path: str | os.PathLike) -> LatticePathDataset:
+        """Read and validate a dataset written by :meth:`save`."""
+        z = _open(path)
+        name = str(path)
+        _check_header(z, name, KIND)
+        _require(z, name, ["feature_names", "map_shape", "features", "passable", "primitives_json", "traj_map", "traj_offsets", "traj_steps"])
+        try:
+            prims = parse_primitives(json.loads(str(z["primitives_json"])), f"{name} (primitives_json)")
+        except (PrimitiveError, json.JSONDecodeError) as e:
+            raise DatasetError(f"{name}: the embedded primitive file is invalid: {e}. Re-create the dataset.") from e
+        if "primitives_sha256" in z:
+            prims.sha256 = str(z["primitives_sha256"])
+        shapes = z["map_shape"]
+        n = len(shapes)
+        crop = lambda a, i: a[..., : shapes[i][0], : shapes[i][1]]  # noqa: E731
+        off, steps = z["traj_offsets"], z["traj_steps"]
+        opt = lambda k: [crop(z[k][i], i) for i in range(n)] if k in z else None  # noqa: E731
+        return cls(
+            features=[crop(z["features"][i], i) for i in range(n)],
+            passable=[crop(z["passable"][i], i) for i in range(n)],
+            feature_names=[str(s) for s in z["feature_names"]],
+            primitives=prims,
+            paths=[steps[off[j] : off[j + 1]] for j in range(len(off) - 1)],
+            traj_map=z["traj_map"],
+            goal_cells=opt("goal_cells"),
+            goal_poses=opt("goal_poses"),
+            true_cell_cost=opt("true_cell_cost"),
+            true_weights=z["true_weights"] if "true_weights" in z else None,
+            cell_size=z["cell_size"] if "cell_size" in z else None,
+            origin=z["origin"] if "origin" in z else None,
+            stay=bool(z["stay"]) if "stay" in z else False,
+            feature_units=[str(s) for s in z["feature_units"]] if "feature_units" in z else None,
+            map_group=z["map_group"] if "map_group" in z else None,
+            meta=_json_loads(str(z["meta_json"])) if "meta_json" in z else {},
+            source=name,
+        )
+
+    # ------------------------------------------------------------------ the grid baseline's view
+    def to_grid(self):
+        """The same maps and paths as a :class:`~deep_irl.data.GridDataset`: each path projected to
+        the cells it sweeps, as 8-connected moves without corner cutting (a diagonal step whose
+        corner is blocked goes round by the free orthogonal neighbour). Goals become goal cells.
+        Raises :class:`DatasetError` when a swept diagonal squeezes between two blocked cells."""
+        cells_out = []
+        H_W = [p.shape for p in self.passable]
+        for j, path in enumerate(self.paths):
+            m = int(self.traj_map[j])
+            cells_out.append(self.swept_cells(path, m, where=f"path {j}"))
+        goals = None
+        if self.goal_cells is not None or self.goal_poses is not None:
+            goals = []
+            for i, hw in enumerate(H_W):
+                g = np.zeros(hw, dtype=bool)
+                if self.goal_cells is not None:
+                    g |= self.goal_cells[i]
+                if self.goal_poses is not None:
+                    g |= self.goal_poses[i].any(0)
+                goals.append(g)
+        move = {mv: a for a, mv in enumerate(MOVES_8)}
+        return GridDataset(
+            features=[f.copy() for f in self.features],
+            passable=[p.copy() for p in self.passable],
+            feature_names=list(self.feature_names),
+            trajectories=cells_out,
+            traj_map=self.traj_map.copy(),
+            actions=[np.array([move[tuple(d)] for d in np.diff(c, axis=0).tolist()], dtype=np.int64) for c in cells_out],
+            goals=goals,
+            true_reward=None if self.true_cell_cost is None else [
+                np.where(p, -c, 0.0).astype(np.float32) for p, c in zip(self.passable, self.true_cell_cost, strict=True)
+            ],
+            cell_size=self.cell_size.copy(),
+            origin=self.origin.copy(),
+            connectivity=8,
+            feature_units=self.feature_units,
+            map_group=self.map_group,
+            meta={**self.meta, "projected_from": KIND, "primitives_sha256": self.primitives.sha256},
+            source=f"{self.source} (projected to cells)",
+        )
+
+    def swept_cells(self, path: np.ndarray, m: int, where: str = "path") -> np.ndarray:
+        """The cells (L', 2) a lattice path sweeps, in order, as 8-connected moves (no corner cutting)."""
+        passable = self.passable[m]
+        out = [tuple(path[0, 1:3].tolist())]
+        for k, r, c, a in path[:-1].tolist():
+            p = int(self.primitives.table[k, a]) if a < self.primitives.table.shape[1] else -1
+            if p < 0:
+                continue  # stay
+            for dr, dc in self.primitives.swept[p].tolist():
+                cell = (r + dr, c + dc)
+                prev = out[-1]
+                if cell == prev:
+                    continue
+                ddr, ddc = cell[0] - prev[0], cell[1] - prev[1]
+                if max(abs(ddr), abs(ddc)) > 1:
+                    raise DatasetError(
+                        f"{self.source}: {where} jumps from cell {prev} to {cell} inside primitive {p}. "
+                        "Sample the primitive's poses densely."
+                    )
+                if ddr and ddc:
+                    if not passable[prev[0] + ddr, prev[1]] and not passable[prev[0], prev[1] + ddc]:
+                        raise DatasetError(
+                            f"{self.source}: {where} squeezes diagonally between two blocked cells at "
+                            f"{prev} -> {cell}, which an 8-connected grid path cannot follow. "
+                            "Leave the path out of the grid baseline."
+                        )
+                    if not (passable[prev[0] + ddr, prev[1]] and passable[prev[0], prev[1] + ddc]):
+                        via = (prev[0] + ddr, prev[1]) if passable[prev[0] + ddr, prev[1]] else (prev[0], prev[1] + ddc)
+                        out.append(via)
+                out.append(cell)
+        return np.array(out, dtype=np.int64)
+
+
+KINDS[KIND] = LatticePathDataset
