@@ -36,9 +36,9 @@ from omegaconf import DictConfig, OmegaConf, open_dict
 
 from deep_irl.app.common import (
     CONF_DIR,
-    instantiate_model,
     canonical_path,
     display_path,
+    instantiate_model,
     load_splits,
     planner_kwargs,
     problem_from_cfg,

@@ -711,7 +711,9 @@ def load_dataset(path: str | os.PathLike):
         return LatticeDataset.load(path)
     if kind in KINDS:
         return KINDS[kind].load(path)
-    raise DatasetError(f"{path}: unknown dataset kind {kind!r}. Expected one of {['grid', 'lattice', *KINDS]}.")
+    raise DatasetError(
+        f"{path}: unknown dataset kind {kind!r}. Expected one of {['grid', 'lattice', *KINDS]}."
+    )
 
 
 def _group_split(n: int, groups: np.ndarray | None, fractions: Sequence[float], seed: int) -> list[list[int]]:

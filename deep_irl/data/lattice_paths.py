@@ -133,7 +133,12 @@ class LatticePathDataset:
             self._fail("origin must be (N, 2) metres", "Give each map's lower-left corner.")
         for i in range(n):
             f, p = self.features[i], self.passable[i]
-            if not isinstance(f, np.ndarray) or f.ndim != 3 or f.shape[0] != C or not np.issubdtype(f.dtype, np.floating):
+            if (
+                not isinstance(f, np.ndarray)
+                or f.ndim != 3
+                or f.shape[0] != C
+                or not np.issubdtype(f.dtype, np.floating)
+            ):
                 self._fail(f"map {i}: features must be float ({C}, H, W)", "Store features channel-first.")
             if not np.all(np.isfinite(f)):
                 self._fail(f"map {i}: features hold NaN/inf", "Replace them before saving.")
@@ -169,18 +174,24 @@ class LatticePathDataset:
             if not 0 <= m < n:
                 self._fail(f"{where} names map {m}, outside 0..{n - 1}", "Fix its map index.")
             if not isinstance(path, np.ndarray) or path.ndim != 2 or path.shape[1] != 4 or not len(path):
-                self._fail(f"{where}: steps must be a non-empty (L, 4) array (heading, row, col, action)", "Fix it.")
+                self._fail(
+                    f"{where}: steps must be a non-empty (L, 4) array (heading, row, col, action)", "Fix it."
+                )
             if not np.issubdtype(path.dtype, np.integer):
                 self._fail(f"{where}: steps have dtype {path.dtype}", "Store them as integers.")
             H, W = self.passable[m].shape
             for s, (k, r, c, a) in enumerate(path.tolist()):
                 at = f"{where} step {s}: pose (heading {k}, row {r}, col {c})"
                 if not (0 <= k < K and 0 <= r < H and 0 <= c < W):
-                    self._fail(f"{at} is off map {m} ({K} headings, {H} x {W})", "Snap the path to the lattice.")
+                    self._fail(
+                        f"{at} is off map {m} ({K} headings, {H} x {W})", "Snap the path to the lattice."
+                    )
                 if not self.passable[m][r, c]:
                     self._fail(f"{at} is on an impassable cell of map {m}", "Fix the path.")
                 if not state[m, k, r, c]:
-                    self._fail(f"{at} is a dead end: no primitive sequence drives on from it", "Fix the path.")
+                    self._fail(
+                        f"{at} is a dead end: no primitive sequence drives on from it", "Fix the path."
+                    )
                 last = s == len(path) - 1
                 if term[m, k, r, c] and not last:
                     self._fail(f"{at} reaches a goal but the path goes on", "End paths at their goal.")
@@ -228,12 +239,16 @@ class LatticePathDataset:
             source=self.source,
         )
 
-    def split(self, fractions: Sequence[float] = (0.7, 0.15, 0.15), seed: int = 0) -> tuple[LatticePathDataset, ...]:
+    def split(
+        self, fractions: Sequence[float] = (0.7, 0.15, 0.15), seed: int = 0
+    ) -> tuple[LatticePathDataset, ...]:
         """Split by map (or by ``map_group``), as :meth:`GridDataset.split`."""
         return tuple(self.subset(ix) for ix in _group_split(self.n_maps, self.map_group, fractions, seed))
 
     # ------------------------------------------------------------------ planner tensors
-    def mdp(self, map_indices: Sequence[int] | None = None, device: str | torch.device = "cpu") -> StateLatticeMDP:
+    def mdp(
+        self, map_indices: Sequence[int] | None = None, device: str | torch.device = "cpu"
+    ) -> StateLatticeMDP:
         """A padded :class:`StateLatticeMDP` of the maps (all by default)."""
         idx = range(self.n_maps) if map_indices is None else [int(i) for i in map_indices]
         passable = pad_maps([torch.from_numpy(self.passable[i]) for i in idx]).to(device)
@@ -246,7 +261,9 @@ class LatticePathDataset:
 
     def feature_tensor(self, map_indices: Sequence[int] | None = None, device: str | torch.device = "cpu"):
         idx = range(self.n_maps) if map_indices is None else [int(i) for i in map_indices]
-        return pad_maps([torch.from_numpy(self.features[i].astype(np.float32)) for i in idx], value=0.0).to(device)
+        return pad_maps([torch.from_numpy(self.features[i].astype(np.float32)) for i in idx], value=0.0).to(
+            device
+        )
 
     def trajectory_tensor(self, map_indices: Sequence[int] | None = None, device: str | torch.device = "cpu"):
         """Paths as :class:`Trajectories`: flat poses (k * H + r) * W + c of the padded batch, actions."""
@@ -274,7 +291,9 @@ class LatticePathDataset:
             "kind": np.array(KIND),
             "feature_names": np.array(self.feature_names, dtype=str),
             "map_shape": shapes,
-            "features": pad_maps([torch.from_numpy(f.astype(np.float32)) for f in self.features], 0.0).numpy(),
+            "features": pad_maps(
+                [torch.from_numpy(f.astype(np.float32)) for f in self.features], 0.0
+            ).numpy(),
             "passable": pad_maps([torch.from_numpy(p) for p in self.passable]).numpy(),
             "primitives_json": np.array(self.primitives.dumps()),
             "primitives_sha256": np.array(self.primitives.sha256),
@@ -305,11 +324,26 @@ class LatticePathDataset:
         z = _open(path)
         name = str(path)
         _check_header(z, name, KIND)
-        _require(z, name, ["feature_names", "map_shape", "features", "passable", "primitives_json", "traj_map", "traj_offsets", "traj_steps"])
+        _require(
+            z,
+            name,
+            [
+                "feature_names",
+                "map_shape",
+                "features",
+                "passable",
+                "primitives_json",
+                "traj_map",
+                "traj_offsets",
+                "traj_steps",
+            ],
+        )
         try:
             prims = parse_primitives(json.loads(str(z["primitives_json"])), f"{name} (primitives_json)")
         except (PrimitiveError, json.JSONDecodeError) as e:
-            raise DatasetError(f"{name}: the embedded primitive file is invalid: {e}. Re-create the dataset.") from e
+            raise DatasetError(
+                f"{name}: the embedded primitive file is invalid: {e}. Re-create the dataset."
+            ) from e
         if "primitives_sha256" in z:
             prims.sha256 = str(z["primitives_sha256"])
         shapes = z["map_shape"]
@@ -365,10 +399,16 @@ class LatticePathDataset:
             feature_names=list(self.feature_names),
             trajectories=cells_out,
             traj_map=self.traj_map.copy(),
-            actions=[np.array([move[tuple(d)] for d in np.diff(c, axis=0).tolist()], dtype=np.int64) for c in cells_out],
+            actions=[
+                np.array([move[tuple(d)] for d in np.diff(c, axis=0).tolist()], dtype=np.int64)
+                for c in cells_out
+            ],
             goals=goals,
-            true_reward=None if self.true_cell_cost is None else [
-                np.where(p, -c, 0.0).astype(np.float32) for p, c in zip(self.passable, self.true_cell_cost, strict=True)
+            true_reward=None
+            if self.true_cell_cost is None
+            else [
+                np.where(p, -c, 0.0).astype(np.float32)
+                for p, c in zip(self.passable, self.true_cell_cost, strict=True)
             ],
             cell_size=self.cell_size.copy(),
             origin=self.origin.copy(),
@@ -406,7 +446,11 @@ class LatticePathDataset:
                             "Leave the path out of the grid baseline."
                         )
                     if not (passable[prev[0] + ddr, prev[1]] and passable[prev[0], prev[1] + ddc]):
-                        via = (prev[0] + ddr, prev[1]) if passable[prev[0] + ddr, prev[1]] else (prev[0], prev[1] + ddc)
+                        via = (
+                            (prev[0] + ddr, prev[1])
+                            if passable[prev[0] + ddr, prev[1]]
+                            else (prev[0], prev[1] + ddc)
+                        )
                         out.append(via)
                 out.append(cell)
         return np.array(out, dtype=np.int64)

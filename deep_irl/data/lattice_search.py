@@ -96,7 +96,9 @@ def least_cost_lattice_path(
     while path[-1] != start:
         path.append(int(pred[path[-1]]))
     path = np.array(path[::-1], dtype=np.int64)
-    acts = np.array([actions[(int(s), int(d))] for s, d in zip(path[:-1], path[1:], strict=True)], dtype=np.int64)
+    acts = np.array(
+        [actions[(int(s), int(d))] for s, d in zip(path[:-1], path[1:], strict=True)], dtype=np.int64
+    )
     return path, acts, path_cost(mdp, edge_cost, path, acts)
 
 

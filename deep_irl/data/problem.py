@@ -103,7 +103,9 @@ class Problem:
         else:
             tr = getattr(dataset, "true_reward", None)
             self.true_reward = None if tr is None else torch.from_numpy(tr.astype(np.float32)).to(self.device)
-            self.cell_size = np.asarray(getattr(dataset, "cell_size", np.ones(dataset.n_maps)), dtype=np.float64)
+            self.cell_size = np.asarray(
+                getattr(dataset, "cell_size", np.ones(dataset.n_maps)), dtype=np.float64
+            )
         self.n_maps = dataset.n_maps
         if isinstance(horizon, int) and self.demos.max_length > horizon:
             raise ValueError(
@@ -151,7 +153,9 @@ class Problem:
         if len(demos) == 0:
             raise ValueError(f"maps {idx.tolist()} hold no demonstrations")
         horizon = self.batch_horizon(demos)
-        expert = demos.visitation(mdp, gamma=self.gamma, per_action=self.per_action, dtype=self.features.dtype)
+        expert = demos.visitation(
+            mdp, gamma=self.gamma, per_action=self.per_action, dtype=self.features.dtype
+        )
         starts = demos.starts(mdp, horizon)
         true_reward = None if self.true_reward is None else self.true_reward[idx]
         return Batch(

@@ -59,7 +59,9 @@ def evaluate_lattice_paths(
     prims: PrimitiveSet = ds.primitives
     kw = planner_kwargs or {}
     nll_sum, n_demos, l1_sum = 0.0, 0, 0.0
-    rows: dict[str, list] = {k: [] for k in ("ok", "good", "excess", "mhd", "mhd_m", "head", "turn", "rev", "eturn", "erev")}
+    rows: dict[str, list] = {
+        k: [] for k in ("ok", "good", "excess", "mhd", "mhd_m", "head", "turn", "rev", "eturn", "erev")
+    }
     for idx in problem.map_batches(batch_size):
         try:
             b = problem.batch(idx)
@@ -116,11 +118,25 @@ def evaluate_lattice_paths(
                 rows["excess"].append(excess)
                 good = excess <= success_tolerance
             rows["good"].append(good)
-    out: dict = {"nll": nll_sum / max(n_demos, 1), "visitation_l1": l1_sum / max(problem.n_maps, 1), "n_demos": n_demos, "n_maps": problem.n_maps}
+    out: dict = {
+        "nll": nll_sum / max(n_demos, 1),
+        "visitation_l1": l1_sum / max(problem.n_maps, 1),
+        "n_demos": n_demos,
+        "n_maps": problem.n_maps,
+    }
     if paths and rows["ok"]:
         out["success_rate"] = float(np.mean(rows["good"]))
         out["reach_rate"] = float(np.mean(rows["ok"]))
-        for key, name in (("excess", "true_cost_excess"), ("mhd", "mhd_cells"), ("mhd_m", "mhd_m"), ("head", "heading_error_deg"), ("turn", "turn_share"), ("rev", "reverse_share"), ("eturn", "expert_turn_share"), ("erev", "expert_reverse_share")):
+        for key, name in (
+            ("excess", "true_cost_excess"),
+            ("mhd", "mhd_cells"),
+            ("mhd_m", "mhd_m"),
+            ("head", "heading_error_deg"),
+            ("turn", "turn_share"),
+            ("rev", "reverse_share"),
+            ("eturn", "expert_turn_share"),
+            ("erev", "expert_reverse_share"),
+        ):
             if rows[key]:
                 out[name] = float(np.mean(rows[key]))
     if hasattr(model, "weight_dict"):

@@ -1,5 +1,7 @@
-"""Input formats: ROS map_server maps and recorded paths (:mod:`deep_irl.io.ros_map`)."""
+"""Input formats: ROS map_server maps and recorded paths (:mod:`deep_irl.io.ros_map`); robot poses
+from ROS 1 / ROS 2 bags snapped to lattice paths (:mod:`deep_irl.io.bags`)."""
 
+from deep_irl.io.bags import BagError, RecordedPoses, SnappedPath, read_bag_poses, snap_to_lattice
 from deep_irl.io.ros_map import (
     RecordedPath,
     RosMap,
@@ -15,6 +17,11 @@ from deep_irl.io.ros_map import (
 )
 
 __all__ = [
+    "BagError",
+    "RecordedPoses",
+    "SnappedPath",
+    "read_bag_poses",
+    "snap_to_lattice",
     "RecordedPath",
     "RosMap",
     "RosMapError",

@@ -66,7 +66,9 @@ class LatticeReward(nn.Module):
             for dr, dc in cells.tolist():
                 kernel[p, 0, m + dr, m + dc] += 1.0 / len(cells)
         self.register_buffer("kernel", kernel, persistent=False)
-        self.register_buffer("length", torch.tensor(primitives.length_cells, dtype=torch.float32), persistent=False)
+        self.register_buffer(
+            "length", torch.tensor(primitives.length_cells, dtype=torch.float32), persistent=False
+        )
         self.register_buffer("phi", torch.tensor(primitives.features, dtype=torch.float32), persistent=False)
         table = primitives.table.reshape(-1).copy()
         table[table < 0] = P  # the zero row appended in forward
@@ -124,7 +126,9 @@ class LatticeReward(nn.Module):
         was = self.training
         self.eval()
         try:
-            x = torch.as_tensor(np.asarray(features), dtype=self.feature_mean.dtype, device=self.feature_mean.device)
+            x = torch.as_tensor(
+                np.asarray(features), dtype=self.feature_mean.dtype, device=self.feature_mean.device
+            )
             return self(x).cpu().numpy()
         finally:
             self.train(was)

@@ -65,11 +65,12 @@ def make_car_lattice(
     cell_size: float = 0.5,
     min_separation_m: float = 5.0,
     clip_m: float = 10.0,
-    cost: NavigationCost = NavigationCost(),
+    cost: NavigationCost | None = None,
     penalties: CarPenalties = CarPenalties(),
     primitives: PrimitiveSet | None = None,
 ) -> LatticePathDataset:
     """``n_terrains * goals_per_terrain`` (terrain, goal cell) maps with least-cost car paths."""
+    cost = cost or NavigationCost()
     rng = np.random.default_rng(seed)
     prims = primitives or car_primitives(cell_size)
     w_true = penalties.vector()
@@ -93,7 +94,13 @@ def make_car_lattice(
             goal = tuple(int(v) for v in ok_goal[g])
             gmask = np.zeros((K, size, size), dtype=bool)
             gmask[:, goal[0], goal[1]] = True
-            starts = np.argwhere(state & (np.hypot(*(np.indices((size, size)) - np.array(goal)[:, None, None])) * cell_size >= min_separation_m)[None])
+            starts = np.argwhere(
+                state
+                & (
+                    np.hypot(*(np.indices((size, size)) - np.array(goal)[:, None, None])) * cell_size
+                    >= min_separation_m
+                )[None]
+            )
             starts = starts[terrain[starts[:, 1], starts[:, 2]] != WATER]
             want = int(rng.integers(paths_per_goal[0], paths_per_goal[1] + 1))
             found = []
@@ -154,4 +161,3 @@ def make_car_lattice(
         map_group=np.asarray(group, dtype=np.int64),
         meta=meta,
     )
-
