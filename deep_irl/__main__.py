@@ -18,6 +18,10 @@ COMMANDS = {
         "export a run for planners: ONNX, weights, model card (deep-irl-export)",
     ),
     "costmap": ("deep_irl.app.costmap", "map features -> a Nav2 cost map with an export (deep-irl-costmap)"),
+    "primitives": (
+        "deep_irl.app.primitives",
+        "write a car's motion primitives in Nav2's lattice format (deep-irl-primitives)",
+    ),
 }
 
 
@@ -27,7 +31,7 @@ def usage() -> str:
         "",
         "commands:",
     ]
-    lines += [f"  {name:9s} {what}" for name, (_, what) in COMMANDS.items()]
+    lines += [f"  {name:11s} {what}" for name, (_, what) in COMMANDS.items()]
     lines += ["", "Each command is a Hydra app: add --help for its config, --cfg job to print it."]
     return "\n".join(lines)
 

@@ -31,6 +31,7 @@ from deep_irl.app.common import (
 from deep_irl.app.config import ConfigError
 from deep_irl.data import load_dataset
 from deep_irl.export.onnx_model import export_model, sha256
+from deep_irl.mdp.primitives import FEATURE_NAMES
 from deep_irl.training.checkpoint import read_metadata
 
 log = logging.getLogger("deep_irl.export")
@@ -59,7 +60,11 @@ def run_export(cfg: DictConfig) -> dict:
         f"exported {card['model']['class']} ({card['input']['channels']} channels: {card['input']['feature_names']}; "
         f"ONNX opset {onnx['opset']}, IR {onnx['ir_version']})"
     )
-    for name in ("reward.onnx", "weights.safetensors", "config.yaml", "model_card.json"):
+    names = ["reward.onnx", "weights.safetensors", "config.yaml", "model_card.json"]
+    if "lattice" in card:
+        names.append("primitives.json")
+        print(f"lattice: primitive weights {card['lattice']['primitive_weights']}")
+    for name in names:
         print(f"  {display_path(out / name)}")
     return card
 
@@ -74,7 +79,12 @@ def export_run(ckpt: str | Path, out: str | Path | None = None, opset: int | Non
     out = resolve_path(out) if out else run_dir / "export"
     data_path = resolve_path(run_cfg.data.path)
     ds = load_dataset(data_path)
-    model, _ = load_trained(ckpt, len(ds.feature_names))
+    model, _ = load_trained(ckpt, len(ds.feature_names), **getattr(ds, "model_kwargs", {}))
+    card_extra = None
+    if getattr(ds, "kind", None) == "lattice_paths":
+        # A lattice reward exports its cell cost as today (reward.onnx, cost maps); the primitives it
+        # is swept along, their learned penalties and the primitive file's hash go into the card.
+        card_extra, model, ds = lattice_card(model, ds, resolve_path(out) if out else run_dir / "export")
     extra = meta.get("extra", {})
     metrics = {}
     metrics_file = run_dir / "metrics.json"
@@ -105,7 +115,42 @@ def export_run(ckpt: str | Path, out: str | Path | None = None, opset: int | Non
         "export_dir": str(out),
     }
     config = OmegaConf.to_container(run_cfg, resolve=True)
-    return export_model(model, ds, out, training=training, provenance=provenance, config=config, opset=opset)
+    return export_model(
+        model,
+        ds,
+        out,
+        training=training,
+        provenance=provenance,
+        config=config,
+        opset=opset,
+        card_extra=card_extra,
+    )
+
+
+def lattice_card(model, ds, out: Path) -> tuple[dict, object, object]:
+    """(card entries, the cell-cost network to export, the maps as a grid dataset) of a lattice
+    run; writes the primitive file beside the export (``primitives.json``)."""
+    out.mkdir(parents=True, exist_ok=True)
+    prim_file = out / "primitives.json"
+    ds.primitives.save(prim_file)
+    prims = ds.primitives
+    card = {
+        "lattice": {
+            "reward": "r(s, p) = -len(p) * mean over p's swept cells of cost - w . phi(p); cost = -reward.onnx output",
+            "primitives_file": prim_file.name,
+            "primitives_sha256": sha256(prim_file),
+            "source_primitives_sha256": prims.sha256,
+            "motion_model": prims.motion_model,
+            "num_of_headings": prims.n_headings,
+            "turning_radius_m": prims.turning_radius,
+            "grid_resolution_m": prims.grid_resolution,
+            "number_of_primitives": len(prims),
+            "primitive_features": list(FEATURE_NAMES),
+            "primitive_weights": model.weight_dict(),
+            "length_unit": "cells (trajectory_length / grid_resolution)",
+        }
+    }
+    return card, model.cell, ds.to_grid(drop_unprojectable=True)
 
 
 @hydra.main(version_base="1.3", config_path=CONF_DIR, config_name="export")

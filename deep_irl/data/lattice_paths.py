@@ -372,16 +372,22 @@ class LatticePathDataset:
         )
 
     # ------------------------------------------------------------------ the grid baseline's view
-    def to_grid(self):
+    def to_grid(self, drop_unprojectable: bool = False):
         """The same maps and paths as a :class:`~deep_irl.data.GridDataset`: each path projected to
         the cells it sweeps, as 8-connected moves without corner cutting (a diagonal step whose
         corner is blocked goes round by the free orthogonal neighbour). Goals become goal cells.
-        Raises :class:`DatasetError` when a swept diagonal squeezes between two blocked cells."""
-        cells_out = []
+        Raises :class:`DatasetError` when a swept diagonal squeezes between two blocked cells (or,
+        with ``drop_unprojectable``, leaves such paths out and counts them in ``meta``)."""
+        cells_out, kept = [], []
         H_W = [p.shape for p in self.passable]
         for j, path in enumerate(self.paths):
             m = int(self.traj_map[j])
-            cells_out.append(self.swept_cells(path, m, where=f"path {j}"))
+            try:
+                cells_out.append(self.swept_cells(path, m, where=f"path {j}"))
+                kept.append(j)
+            except DatasetError:
+                if not drop_unprojectable:
+                    raise
         goals = None
         if self.goal_cells is not None or self.goal_poses is not None:
             goals = []
@@ -398,7 +404,7 @@ class LatticePathDataset:
             passable=[p.copy() for p in self.passable],
             feature_names=list(self.feature_names),
             trajectories=cells_out,
-            traj_map=self.traj_map.copy(),
+            traj_map=self.traj_map[kept],
             actions=[
                 np.array([move[tuple(d)] for d in np.diff(c, axis=0).tolist()], dtype=np.int64)
                 for c in cells_out
@@ -415,7 +421,13 @@ class LatticePathDataset:
             connectivity=8,
             feature_units=self.feature_units,
             map_group=self.map_group,
-            meta={**self.meta, "projected_from": KIND, "primitives_sha256": self.primitives.sha256},
+            meta={
+                **self.meta,
+                "projected_from": KIND,
+                "primitives_sha256": self.primitives.sha256,
+                "dropped_paths": len(self.paths) - len(kept),
+                "kept_paths": kept,
+            },
             source=f"{self.source} (projected to cells)",
         )
 

@@ -156,13 +156,15 @@ def export_model(
     provenance: dict | None = None,
     config: dict | None = None,
     opset: int | None = None,
+    card_extra: dict | None = None,
 ) -> dict:
     """Export ``model`` (trained on ``dataset``'s features) to ``out_dir``; returns the model card.
 
     ``training`` and ``provenance`` go into the card as given (e.g. the data file, the number of
     demonstrations trained on, held-out metrics; the command that reproduces the run); ``config``
     (the run's resolved config, a plain dict) is written as ``config.yaml`` and its ``model``
-    entry describes the network in the card.
+    entry describes the network in the card. ``card_extra``: further top-level card entries (e.g.
+    ``lattice``: a lattice reward's primitive weights and primitive file hash).
     """
     model = model.float().eval()
     grid = isinstance(dataset, GridDataset)
@@ -171,6 +173,7 @@ def export_model(
 
     opset = DEFAULT_OPSET if opset is None else int(opset)
     card = build_card(model, dataset, training, provenance, (config or {}).get("model"))
+    card.update(card_extra or {})
     card["onnx"] = {
         "opset": opset,
         "ir_version": helper.find_min_ir_version_for([helper.make_opsetid("", opset)]),

@@ -8,6 +8,6 @@ planner:
   reach_goal: true     # the MaxEnt distribution over primitive sequences that reach the goal cell
   horizon_factor: 1.5  # each path of L poses is planned over 1.5 L steps
 trainer:
-  steps: 300
+  steps: 150
   batch_maps: 16
   image_every: 0       # no map images for lattices (the metrics report paths and primitive weights)
