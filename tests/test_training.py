@@ -9,12 +9,12 @@ import sys
 
 import pytest
 import torch
-from hydra.utils import instantiate
 from omegaconf import OmegaConf, open_dict
 from safetensors.torch import load_file
 
-from deep_irl.app.common import CONF_DIR, resolve_path
+from deep_irl.app.common import CONF_DIR, instantiate_model, resolve_path
 from deep_irl.app.train import compose_config, run
+from deep_irl.data import load_dataset
 
 EXPERIMENTS = sorted(f[:-5] for f in os.listdir(os.path.join(CONF_DIR, "experiment")) if f.endswith(".yaml"))
 
@@ -40,7 +40,8 @@ def test_every_experiment_composes_and_builds_its_model(tmp_path, experiment):
     assert cfg.experiment_name == experiment
     OmegaConf.to_container(cfg, resolve=True)  # every interpolation resolves
     assert resolve_path(cfg.data.path).exists(), f"{experiment}: dataset {cfg.data.path} is missing"
-    model = instantiate(cfg.model, in_channels=4)
+    extra = getattr(load_dataset(resolve_path(cfg.data.path)), "model_kwargs", {})  # a lattice's primitives
+    model = instantiate_model(cfg.model, 4, extra)
     assert isinstance(model, torch.nn.Module)
 
 

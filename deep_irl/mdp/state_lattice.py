@@ -134,7 +134,7 @@ class StateLatticeMDP:
         live = (self.state_mask & ~self.terminal).unsqueeze(1)
         first = (torch.arange(self._n_actions, device=dev) == 0).view(1, -1, 1, 1, 1)
         self.choice_mask = (self.available & live) | (~live & first)
-        self._avail_f: dict[torch.dtype, torch.Tensor] = {}
+        self._blocked = ~self.available  # cached: the operators mask with it every step
 
     # ------------------------------------------------------------------ shape and device
     @property
@@ -219,12 +219,12 @@ class StateLatticeMDP:
     def expect(self, values: torch.Tensor) -> torch.Tensor:
         """V at each action's end pose as (B, A, K, H, W) for values (B, K, H, W); 0 where
         unavailable (a select, not a product: an unreachable end may hold -inf)."""
-        return self._gather(values, 0.0).masked_fill_(~self.available, 0.0)
+        return self._gather(values, 0.0).masked_fill_(self._blocked, 0.0)
 
     def push(self, mass: torch.Tensor) -> torch.Tensor:
         """The adjoint of :meth:`expect`: mass (B, A, K, H, W) on (s, a) -> end-pose mass (B, K, H, W)."""
         B, A, K, H, W = mass.shape
-        m = mass.masked_fill(~self.available, 0.0)
+        m = mass.masked_fill(self._blocked, 0.0)
         out = self._pad(torch.zeros(B, K, H, W, dtype=mass.dtype, device=mass.device), 0.0)
         for k, a, _, k_end, dr, dc in self._moves:
             self._view(out[:, k_end], dr, dc).add_(m[:, a, k])
