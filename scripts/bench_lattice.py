@@ -82,11 +82,11 @@ def run(args) -> dict:
         if compile_:  # warm-up: compile once per shape, excluded
             soft_value_iteration(mdp, reward, horizon=2, compile=True)
 
-        def forward():
+        def forward(compile_=compile_):
             plan = soft_value_iteration(mdp, reward, horizon=T, compile=compile_)
             return expected_visitation(mdp, plan, start)
 
-        def fwd_grad():
+        def fwd_grad(compile_=compile_):
             r = reward.clone().requires_grad_(True)
             loss = maxent_loss(mdp, r, torch.zeros_like(r), start, horizon=T, compile=compile_)
             loss.backward()
