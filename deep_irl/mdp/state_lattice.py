@@ -205,9 +205,11 @@ class StateLatticeMDP:
         return torch.stack(out, 1)
 
     def _gather(self, x: torch.Tensor, fill) -> torch.Tensor:
-        """x (B, K, H, W) -> (B, A, K, H, W): x at each action's end pose (``fill`` where none)."""
+        """x (B, K, H, W) -> (B, A, K, H, W): x at each action's end pose (``fill`` off the map).
+        Entries of (heading, action) pairs without a primitive are undefined: callers mask them
+        with ``available`` (False there)."""
         B, K, H, W = x.shape
-        out = x.new_full((B, self._n_actions, K, H, W), fill)
+        out = x.new_empty((B, self._n_actions, K, H, W))
         xp = self._pad(x, fill)
         for k, a, _, k_end, dr, dc in self._moves:
             out[:, a, k] = self._view(xp[:, k_end], dr, dc)
