@@ -3,7 +3,7 @@
 Usage::
 
     python scripts/plan_on_lattice.py EXPORT_DIR [--data pkg://datasets/car_lattice.npz] [--map 3]
-        [--start K R C] [--goal R C] [--out plan.png]
+        [--path J] [--start K R C] [--goal R C] [--out plan.png]
 
 The export folder (``deep-irl-export`` of a ``experiment=car_lattice`` run) holds the cell-cost
 network (``reward.onnx``, read with onnxruntime: no training code), the primitive file it was
@@ -12,7 +12,8 @@ primitive penalties (model card). The planner is Dijkstra over lattice poses
 (:func:`deep_irl.data.lattice_search.least_cost_lattice_path`): the cheapest primitive sequence
 from the start pose (heading index K, row R, col C) to the goal cell (any heading), each primitive
 costing len(p) x mean cell cost over its swept cells + w . phi(p). Without ``--start``/``--goal``
-the first demonstration on the map is planned and drawn beside the expert's path.
+the first demonstration on the map (or demonstration ``--path J``) is planned and drawn beside the
+expert's path.
 """
 
 from __future__ import annotations
@@ -127,6 +128,7 @@ def main(argv: list[str] | None = None) -> int:
         "--data", default="pkg://datasets/car_lattice.npz", help="lattice-path dataset with the map"
     )
     p.add_argument("--map", type=int, default=0, help="map index in the dataset")
+    p.add_argument("--path", type=int, help="plan the query of this demonstration (its map, start and goal)")
     p.add_argument(
         "--start", type=int, nargs=3, metavar=("K", "R", "C"), help="start pose (heading index, row, col)"
     )
@@ -135,11 +137,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--json", action="store_true", help="print the result as one JSON line")
     args = p.parse_args(argv)
     ds = load_dataset(resolve(args.data))
-    m = args.map
+    m = args.map if args.path is None else int(ds.traj_map[args.path])
     features, passable = ds.features[m], ds.passable[m]
     expert = None
     if args.start is None or args.goal is None:
-        j = int(np.flatnonzero(ds.traj_map == m)[0])
+        j = int(np.flatnonzero(ds.traj_map == m)[0]) if args.path is None else args.path
         expert = ds.paths[j]
         start, goal = tuple(int(v) for v in expert[0, :3]), tuple(int(v) for v in expert[-1, 1:3])
     else:
