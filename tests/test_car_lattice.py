@@ -179,3 +179,12 @@ def test_primitives_command_writes_a_readable_file(tmp_path):
 
     ps = read_primitives(tmp_path / "car8.json")
     assert ps.n_headings == 8 and ps.motion_model == "reeds_shepp" and len(ps) == 48
+
+
+def test_lattice_model_config_is_checked():
+    from deep_irl.app.config import TRAIN_RULES, ConfigError, check_config
+    from deep_irl.app.train import compose_config
+
+    check_config(compose_config(["experiment=car_lattice"]), TRAIN_RULES)
+    with pytest.raises(ConfigError, match="model.cell='mlp' is not allowed: expected one of linear, cell_mlp, conv"):
+        check_config(compose_config(["experiment=car_lattice", "model.cell=mlp"]), TRAIN_RULES)
