@@ -186,5 +186,7 @@ def test_lattice_model_config_is_checked():
     from deep_irl.app.train import compose_config
 
     check_config(compose_config(["experiment=car_lattice"]), TRAIN_RULES)
-    with pytest.raises(ConfigError, match="model.cell='mlp' is not allowed: expected one of linear, cell_mlp, conv"):
+    with pytest.raises(
+        ConfigError, match="model.cell='mlp' is not allowed: expected one of linear, cell_mlp, conv"
+    ):
         check_config(compose_config(["experiment=car_lattice", "model.cell=mlp"]), TRAIN_RULES)

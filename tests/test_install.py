@@ -91,6 +91,8 @@ def test_wheel_in_a_fresh_venv_runs_every_command_from_the_users_folder(tmp_path
     )
     assert "runs/first/costmaps/navigation_map1.yaml" in out
     assert (run / "costmaps" / "navigation_map1.pgm").exists()
+    out = sh([bin_ / "deep-irl-primitives", "out=runs/car16.json"], cwd=user)
+    assert "to runs/car16.json" in out and (user / "runs" / "car16.json").exists()
 
     # everything landed in the user's folder, nothing in the installed package
     assert sorted(p.name for p in user.iterdir()) == ["conf", "runs"]

@@ -189,7 +189,9 @@ def test_batch_select_and_padding():
     sub = mdp.select([2, 0])
     p2 = soft_value_iteration(sub, R[[2, 0]], horizon=5)
     assert torch.allclose(plan.values[:, [2, 0]], p2.values, atol=1e-12)
-    assert torch.equal(sub.state_mask, mdp.state_mask[[2, 0]])
+    fresh = StateLatticeMDP(maps[[2, 0]], PRIMS, goal_cells=goals[[2, 0]])
+    for name in ("state_mask", "terminal", "available", "choice_mask"):
+        assert torch.equal(getattr(sub, name), getattr(fresh, name)), name
 
 
 def _small_case(seed):

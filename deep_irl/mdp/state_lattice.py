@@ -173,12 +173,23 @@ class StateLatticeMDP:
     def select(
         self, index: Sequence[int] | torch.Tensor, device: torch.device | str | None = None
     ) -> StateLatticeMDP:
-        """The sub-batch of maps ``index`` (optionally on ``device``)."""
+        """The sub-batch of maps ``index`` (optionally on ``device``): the per-map tensors sliced,
+        nothing recomputed (maps are independent, so availability and viability carry over)."""
         index = torch.as_tensor(index, device=self.device, dtype=torch.long)
-        dev = self.device if device is None else device
-        return StateLatticeMDP(
-            self.passable[index].to(dev), self.primitives, goals=self.terminal[index].to(dev), stay=self.stay
-        )
+        dev = self.device if device is None else torch.device(device)
+        out = StateLatticeMDP.__new__(StateLatticeMDP)
+        out.__dict__.update(self.__dict__)
+        for name in (
+            "passable",
+            "terminal",
+            "state_mask",
+            "available",
+            "n_available",
+            "choice_mask",
+            "_blocked",
+        ):
+            setattr(out, name, getattr(self, name)[index].to(dev))
+        return out
 
     # ------------------------------------------------------------------ geometry
     def _pad(self, x: torch.Tensor, value: float | bool = 0.0) -> torch.Tensor:
