@@ -41,6 +41,7 @@ from deep_irl.app.common import (
     CONF_DIR,
     canonical_path,
     display_path,
+    instantiate_model,
     load_splits,
     planner_kwargs,
     problem_from_cfg,
@@ -77,7 +78,7 @@ class TrainResult:
 
 def build_model(cfg: DictConfig, problem: Problem) -> RewardNet:
     """The configured reward network, its feature normalisation fitted on ``problem``'s maps."""
-    model = hydra.utils.instantiate(cfg.model, in_channels=problem.n_channels)
+    model = instantiate_model(cfg.model, problem.n_channels, getattr(problem.dataset, "model_kwargs", {}))
     model.fit_normalization(problem.features, problem.mdp.state_mask)
     return model
 

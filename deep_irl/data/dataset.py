@@ -28,6 +28,8 @@ from deep_irl.mdp import MOVES_4, MOVES_8, GridMDP, TabularMDP, pad_maps
 from deep_irl.planning import Trajectories
 
 FORMAT_VERSION = 1
+#: Further dataset kinds by their file's ``kind`` (modules of this package register themselves).
+KINDS: dict[str, type] = {}
 
 # The arrays each kind of file may hold (anything else is refused: a misspelt optional array
 # would otherwise be dropped without a word).
@@ -840,7 +842,11 @@ def load_dataset(path: str | os.PathLike, max_array_bytes: int | None = None) ->
         return GridDataset.load(path, max_array_bytes)
     if kind == "lattice":
         return LatticeDataset.load(path, max_array_bytes)
-    raise DatasetError(f"{path}: unknown dataset kind {kind!r}. Expected 'grid' or 'lattice'.")
+    if kind in KINDS:
+        return KINDS[kind].load(path, max_array_bytes)
+    raise DatasetError(
+        f"{path}: unknown dataset kind {kind!r}. Expected one of {['grid', 'lattice', *KINDS]}."
+    )
 
 
 def _group_split(n: int, groups: np.ndarray | None, fractions: Sequence[float], seed: int) -> list[list[int]]:
