@@ -149,6 +149,9 @@ def demo_log_likelihood(
     p_next = (prob * (nxt == s_next.view(-1, 1, 1)).to(prob.dtype)).sum(-1)  # (K, A)
     hn = has_next[n_idx, k_idx]
     ha = has_action[n_idx, k_idx]
+    # A step without a next state (a final recorded action) has p_next = 0: take its log of 1, so
+    # that the unused branch of the torch.where below is finite (else its gradient is 0 * inf = NaN).
+    p_next = torch.where(hn.unsqueeze(1), p_next, torch.ones_like(p_next))
     if demos.actions is not None:
         a = demos.actions[n_idx, k_idx].clamp(min=0)
         lp_a = log_pi.gather(1, a.view(-1, 1)).squeeze(1)

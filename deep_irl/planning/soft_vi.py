@@ -318,17 +318,24 @@ def soft_value_iteration(
     v = reward.new_zeros((reward.shape[0], *mdp.state_shape))
     residual = float("inf")
     it = 0
+    # The change of V cannot fall below the rounding of V itself: stop at a few ulps of max |V|
+    # when ``tol`` is finer than the dtype resolves (float32 with tol 1e-8 would spin to max_iter).
+    eps = 4.0 * torch.finfo(reward.dtype).eps
+    stop = tol
     while it < max_iter:
         new = step(v)
         it += 1
-        residual = float((new - v).detach().abs().max()) if new.numel() else 0.0
+        diff = (new - v).detach()
+        residual = float(diff.abs().max()) if new.numel() else 0.0
+        finite = new.detach()[torch.isfinite(new.detach())]
+        stop = max(tol, eps * float(finite.abs().max())) if finite.numel() else tol
         v = new
-        if residual <= tol:
+        if residual <= stop:
             break
-    converged = residual <= tol
+    converged = residual <= stop
     if not converged:
         warnings.warn(
-            f"soft value iteration did not converge: residual {residual:.3g} > tol {tol:.3g} "
+            f"soft value iteration did not converge: residual {residual:.3g} > tol {stop:.3g} "
             f"after {it} iterations (gamma={gamma}); raise max_iter or tol",
             ConvergenceWarning,
             stacklevel=2,

@@ -33,6 +33,7 @@ import torch
 from deep_irl.data import Problem
 from deep_irl.planning import demo_log_likelihood, expected_visitation, maxent_loss, soft_value_iteration
 from deep_irl.planning.checks import RewardError
+from deep_irl.planning.stationary import stationary_nll
 from deep_irl.training import distributed
 from deep_irl.training.tb import Logger
 
@@ -168,6 +169,16 @@ def objective_step(
             )
             loss = loss - cut_loss
             details["visitation"] = details["visitation"] - cut["visitation"]
+    elif batch.horizon is None:  # discounted: the exact likelihood with its implicit gradient
+        w = batch.demos.weights(batch.size).to(reward.dtype) / batch.size
+        # tol 1e-7: V to 1e-7 nats and the visitation mass to 1e-7 of its total (the weights sum
+        # to 1): far below the noise of a sampled batch, and a third fewer iterations than 1e-10.
+        loss, plan = stationary_nll(
+            batch.mdp, reward, batch.demos, w, gamma=batch.gamma, tol=1e-7, return_plan=True
+        )
+        with torch.no_grad():
+            visits = expected_visitation(batch.mdp, plan, batch.starts).to(reward.dtype)
+        details = {"plan": plan, "visitation": visits}
     else:  # the exact demonstration likelihood, by autograd through log-space soft VI
         plan = soft_value_iteration(batch.mdp, reward, method="log", **batch.plan_kwargs)
         ll = demo_log_likelihood(batch.mdp, reward, batch.demos, plan=plan, **batch.plan_kwargs)
