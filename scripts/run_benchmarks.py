@@ -1,17 +1,30 @@
-"""The results tables of docs/results.md: held-out metrics over seeds for every model.
+"""The results tables of docs/results.md: held-out metrics over seeds, on fresh maps per seed.
 
-ObjectWorld and BinaryWorld (32 x 32, 8 / 32 / 128 demonstrations of 8 states per training map):
-held-out EVD of linear, cell_mlp and conv (Deep MaxEnt IRL) and of the apprenticeship-learning
-baseline (Abbeel & Ng 2004, linear reward, projection method). Navigation: held-out success rate
-and modified Hausdorff distance of each model. Each seed changes the training seed *and* the
-map split (so held-out maps differ between seeds).
+ObjectWorld and BinaryWorld: for each seed s, a fresh world of 16 maps of 32 x 32 (world seed s,
+128 expert demonstrations of 8 states per map) is generated and split 8 / 4 / 4 into training,
+validation and test maps (split seed s); each model trains with seed s on 16 or 128 of each
+training map's demonstrations, is selected on the validation maps only, and is scored by the
+expected value difference (EVD) on the 4 test maps. Rows:
 
-    python scripts/run_benchmarks.py                 # everything (~30 min on 2 cores)
-    python scripts/run_benchmarks.py --only navigation --seeds 0 1 2
-    python scripts/run_benchmarks.py --jobs 2        # two runs at a time (one thread each)
+* ``linear``, ``cell_mlp``, ``conv``: the project's presets (``experiment=<world>`` for cell_mlp,
+  ``experiment=<world>_conv``, and ``model=linear`` on the world's preset);
+* ``peer-style``: the project's own code run the way single-map MCE IRL libraries run (one
+  training map per step, drawn at random, 800 steps: 100 visits per map; a state-only MLP
+  of two 32-unit layers; finite horizon = the demonstrations' length, undiscounted; the
+  visitation-matching gradient; the last model): what multi-map training buys;
+* ``zero``: the zero reward (every policy's EVD reference).
 
-Writes docs/results.md and docs/results.json (use --out to write elsewhere). Each run is a
-plain ``deep-irl-train`` invocation; its run directory is kept under outputs/benchmarks/.
+Navigation: held-out success rate and modified Hausdorff distance on the shipped maps (each seed
+trains with another seed on another split).
+
+    python scripts/run_benchmarks.py                            # everything (hours on 2 cores)
+    python scripts/run_benchmarks.py --only objectworld --demos 16 --jobs 2
+    python scripts/run_benchmarks.py --report                   # tables from the runs finished so far
+
+Writes docs/results_tables.md and docs/results.json (per-seed values; --out elsewhere);
+docs/results.md quotes the tables. Each run is a
+plain ``deep-irl-train`` invocation whose run directory stays under outputs/benchmarks/; a run
+that finished is not run again, so an interrupted benchmark resumes where it stopped.
 """
 
 from __future__ import annotations
@@ -28,51 +41,94 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-WORLD_MODELS = ["linear", "cell_mlp", "conv", "apprenticeship"]
+WORLDS = ("objectworld", "binaryworld")
+WORLD_ROWS = ["linear", "cell_mlp", "conv", "peer-style"]
 NAV_MODELS = ["linear", "cell_mlp", "conv"]
-DEMOS = [8, 32, 128]
+DEMOS = [16, 128]
+FAST = ["trainer.threads=1", "logger.enabled=false", "trainer.image_every=0", "trainer.eval_train=false"]
+# The peer's way: one random map a step (800 steps: 100 visits per training map),
+# a state-only 2 x 32 MLP, finite horizon, the occupancy-matching gradient, the last model.
+PEER = [
+    "model=cell_mlp",
+    "model.hidden=32",
+    "model.depth=2",
+    "planner.horizon=demos",
+    "planner.gamma=null",
+    "planner.align=end",
+    "trainer.objective=visitation",
+    "trainer.batch_maps=1",
+    "trainer.steps=800",
+    "trainer.select=last",
+    "trainer.lr_schedule=constant",
+    "trainer.early_stop_patience=0",
+    "trainer.eval_every=800",
+    "data.augment=none",
+]
 
 
-def runs(only: list[str], seeds: list[int]) -> list[dict]:
+def world_file(world: str, seed: int, base: Path) -> Path:
+    """The fresh world of seed ``seed`` (generated once, then reused)."""
+    path = base / "worlds" / f"{world}_s{seed}.npz"
+    if not path.exists():
+        from deep_irl.data.worlds import make_binaryworld, make_objectworld
+
+        make = make_objectworld if world == "objectworld" else make_binaryworld
+        t0 = time.perf_counter()
+        make(n_maps=16, size=32, demos_per_map=128, demo_length=8, seed=seed).save(path)
+        print(f"  world {path.name}: {time.perf_counter() - t0:.0f} s", flush=True)
+    return path
+
+
+def row_overrides(world: str, row: str) -> list[str]:
+    if row == "linear":
+        return [f"experiment={world}", "model=linear"]
+    if row == "cell_mlp":
+        return [f"experiment={world}"]
+    if row == "conv":
+        return [f"experiment={world}_conv"]
+    if row == "peer-style":
+        return [f"experiment={world}", *PEER]
+    raise ValueError(row)
+
+
+def specs(
+    only: list[str], seeds: list[int], demos: list[int], base: Path, ablation: list[int], peer: list[int]
+) -> list[dict]:
+    """The runs, seed by seed (a benchmark cut short still has every row of its first seeds).
+
+    ``ablation``: demonstration counts that also run conv without augmentation;
+    ``peer``: those that run the peer-style row."""
     out = []
-    for world in ("objectworld", "binaryworld"):
-        if only and world not in only:
-            continue
-        for demos in DEMOS:
-            for model in WORLD_MODELS:
-                for seed in seeds:
-                    ov = [
-                        f"experiment={world}",
-                        f"data.demos_per_map={demos}",
-                        f"seed={seed}",
-                        f"data.split_seed={seed}",
-                    ]
-                    if model == "apprenticeship":
-                        ov += ["model=linear", "trainer.algorithm=apprenticeship"]
-                    else:
-                        ov += [f"model={model}"]
-                    out.append(
-                        {"world": world, "demos": demos, "model": model, "seed": seed, "overrides": ov}
-                    )
+    for d in demos:
+        for seed in seeds:
+            for world in WORLDS:
+                if only and world not in only:
+                    continue
+                rows = [r for r in WORLD_ROWS if r != "peer-style" or d in peer]
+                rows += ["conv-no-augment"] if d in ablation else []
+                for row in rows:
+                    ov = row_overrides(world, "conv" if row == "conv-no-augment" else row)
+                    if row == "conv-no-augment":
+                        ov = [*ov, "data.augment=none"]
+                    ov += [f"data.path={world_file(world, seed, base)}", f"data.demos_per_map={d}"]
+                    out.append({"world": world, "demos": d, "row": row, "seed": seed, "overrides": ov})
     if not only or "navigation" in only:
         for model in NAV_MODELS:
             for seed in seeds:
-                ov = [
-                    "experiment=navigation",
-                    f"model={model}",
-                    "model.output=negative",
-                    f"seed={seed}",
-                    f"data.split_seed={seed}",
-                ]
+                ov = ["experiment=navigation", f"model={model}", "model.output=negative"]
                 out.append(
-                    {"world": "navigation", "demos": None, "model": model, "seed": seed, "overrides": ov}
+                    {"world": "navigation", "demos": None, "row": model, "seed": seed, "overrides": ov}
                 )
     return out
 
 
+def run_name(spec: dict) -> str:
+    return f"{spec['world']}_{spec['row']}_d{spec['demos']}_s{spec['seed']}"
+
+
 def run_one(spec: dict, base: Path) -> dict:
-    name = f"{spec['world']}_{spec['model']}_d{spec['demos']}_s{spec['seed']}"
-    run_dir = base / name
+    name = run_name(spec)
+    run_dir = base / "runs" / name
     done = run_dir / "metrics.json"
     if not done.exists():
         cmd = [
@@ -80,76 +136,79 @@ def run_one(spec: dict, base: Path) -> dict:
             "-m",
             "deep_irl.app.train",
             *spec["overrides"],
+            f"seed={spec['seed']}",
+            f"data.split_seed={spec['seed']}",
+            *FAST,
             f"hydra.run.dir={run_dir}",
-            "trainer.threads=1",
-            "logger.enabled=false",
-            "trainer.eval_every=0",
-            "trainer.image_every=0",
+            "overwrite=true",
         ]
         t0 = time.perf_counter()
-        res = subprocess.run(
-            cmd, capture_output=True, text=True, cwd=ROOT, env={**os.environ, "OMP_NUM_THREADS": "1"}
-        )
+        res = subprocess.run(cmd, capture_output=True, text=True, env={**os.environ, "OMP_NUM_THREADS": "1"})
         if res.returncode != 0:
-            raise RuntimeError(f"{name} failed:\n{res.stderr[-3000:]}")
+            raise RuntimeError(f"{name} failed:\n{res.stdout[-2000:]}\n{res.stderr[-3000:]}")
         print(f"  {name}: {time.perf_counter() - t0:.0f} s", flush=True)
     metrics = json.loads(done.read_text())["metrics"]
     return {
         **{k: v for k, v in spec.items() if k != "overrides"},
-        "run_dir": str(run_dir),
+        "overrides": spec["overrides"],
         "metrics": metrics,
     }
 
 
+def zero_reward_evd(world: str, seed: int, base: Path) -> float:
+    """EVD of the zero reward on the seed's test maps (the scale of the table)."""
+    import torch
+
+    from deep_irl.data import Problem, load_dataset
+    from deep_irl.eval.metrics import expected_value_difference
+
+    ds = load_dataset(world_file(world, seed, base))
+    test = ds.split([0.5, 0.25, 0.25], seed=seed)[2]
+    b = Problem(test).batch()
+    zero = torch.zeros_like(b.true_reward)
+    return float(expected_value_difference(b.mdp, b.true_reward, zero, float(ds.meta["gamma"])).mean())
+
+
 def _ms(values: list[float], fmt: str = "{:.3f}") -> str:
     v = np.asarray(values, dtype=float)
-    return f"{fmt.format(v.mean())} ± {fmt.format(v.std(ddof=0))}" if len(v) > 1 else fmt.format(v.mean())
+    return f"{fmt.format(v.mean())} ± {fmt.format(v.std(ddof=1))}" if len(v) > 1 else fmt.format(v.mean())
 
 
-def tables(results: list[dict], seeds: list[int], command: str) -> str:
+def tables(results: list[dict], zero: dict, seeds: list[int], command: str) -> str:
     lines = [
-        "# Results",
+        "## Held-out EVD over fresh worlds",
         "",
-        f"Made by `{command}` (each cell: mean ± std over seeds {seeds}; every seed",
-        "trains with another seed on another map split). Held-out = the test maps of each split.",
+        f"Made by `{command}`. Each cell: mean ± sd (sample standard deviation) over seeds {seeds};",
+        "seed s generates world s (16 fresh maps of 32 x 32), splits it 8 / 4 / 4 with split seed s, and",
+        "trains with seed s. Scored on the 4 test maps; hyperparameters and the reported model were",
+        "chosen on the validation maps only. Lower is better. Per-seed values: docs/results.json.",
         "",
     ]
-    for world in ("objectworld", "binaryworld"):
+    for world in WORLDS:
         rows = [r for r in results if r["world"] == world]
         if not rows:
             continue
-        lines += [
-            f"## {world}: held-out EVD (lower is better)",
-            "",
-            "| demos / map | " + " | ".join(WORLD_MODELS) + " |",
-            "|---" * (len(WORLD_MODELS) + 1) + "|",
-        ]
-        for d in DEMOS:
+        present = [w for w in WORLD_ROWS + ["conv-no-augment"] if any(r["row"] == w for r in rows)]
+        lines += [f"### {world}", "", "| demos / map | " + " | ".join(present) + " | zero reward |"]
+        lines.append("|---" * (len(present) + 2) + "|")
+        for d in sorted({r["demos"] for r in rows}):
             cells = []
-            for m in WORLD_MODELS:
-                vals = [r["metrics"]["test/evd"] for r in rows if r["demos"] == d and r["model"] == m]
+            for m in present:
+                vals = [r["metrics"]["test/evd"] for r in rows if r["demos"] == d and r["row"] == m]
                 cells.append(_ms(vals) if vals else "")
-            lines.append(f"| {d} | " + " | ".join(cells) + " |")
-        lines += [
-            "",
-            "Held-out demonstration NLL (nats per demonstration) at 128 demonstrations: "
-            + ", ".join(
-                f"{m} {_ms([r['metrics']['test/nll'] for r in rows if r['demos'] == 128 and r['model'] == m], '{:.2f}')}"
-                for m in WORLD_MODELS
-                if any(r["demos"] == 128 and r["model"] == m for r in rows)
-            ),
-            "",
-        ]
+            z = [zero[(world, s)] for s in seeds if (world, s) in zero]
+            lines.append(f"| {d} | " + " | ".join(cells) + f" | {_ms(z) if z else ''} |")
+        lines.append("")
     nav = [r for r in results if r["world"] == "navigation"]
     if nav:
         lines += [
-            "## navigation: held-out planned paths",
+            "### navigation: held-out planned paths",
             "",
             "| model | success rate | MHD (cells) | MHD (m) | reach rate | true-cost excess | NLL |",
             "|---|---|---|---|---|---|---|",
         ]
         for m in NAV_MODELS:
-            rs = [r["metrics"] for r in nav if r["model"] == m]
+            rs = [r["metrics"] for r in nav if r["row"] == m]
             if rs:
                 lines.append(
                     f"| {m} | {_ms([x['test/success_rate'] for x in rs])} | {_ms([x['test/mhd_cells'] for x in rs])} | "
@@ -158,10 +217,10 @@ def tables(results: list[dict], seeds: list[int], command: str) -> str:
                     f"{_ms([x['test/nll'] for x in rs], '{:.2f}')} |"
                 )
         lines.append("")
-    secs = [r["metrics"]["train_seconds"] for r in results]
+    secs = [r["metrics"]["train_seconds"] for r in results] or [float("nan")]
     lines += [
         f"Training time per run: median {np.median(secs):.0f} s, max {np.max(secs):.0f} s "
-        "(one thread each, this 2-core machine).",
+        "(one thread each, on this 2-core machine).",
         "",
     ]
     return "\n".join(lines)
@@ -170,26 +229,55 @@ def tables(results: list[dict], seeds: list[int], command: str) -> str:
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--only", nargs="*", default=[], help="objectworld, binaryworld, navigation")
-    ap.add_argument("--seeds", nargs="*", type=int, default=[0, 1, 2])
+    ap.add_argument("--seeds", nargs="*", type=int, default=[0, 1, 2, 3, 4])
+    ap.add_argument("--demos", nargs="*", type=int, default=DEMOS)
+    ap.add_argument(
+        "--ablation", nargs="*", type=int, default=DEMOS, help="demos counts with conv-no-augment"
+    )
+    ap.add_argument("--peer", nargs="*", type=int, default=DEMOS, help="demos counts with the peer-style row")
+    ap.add_argument("--report", action="store_true", help="tables from the finished runs only (run nothing)")
     ap.add_argument("--jobs", type=int, default=1)
     ap.add_argument("--out", default=str(ROOT / "docs"))
     ap.add_argument("--runs-dir", default=str(ROOT / "outputs" / "benchmarks"))
     args = ap.parse_args(argv)
-    specs = runs(args.only, args.seeds)
-    print(f"{len(specs)} runs")
     base = Path(args.runs_dir)
-    with ThreadPoolExecutor(max_workers=args.jobs) as pool:
-        results = list(pool.map(lambda s: run_one(s, base), specs))
-    command = (
-        "python scripts/run_benchmarks.py"
-        + (f" --only {' '.join(args.only)}" if args.only else "")
-        + (f" --seeds {' '.join(map(str, args.seeds))}" if args.seeds != [0, 1, 2] else "")
+    todo = specs(args.only, args.seeds, args.demos, base, args.ablation, args.peer)
+    print(f"{len(todo)} runs", flush=True)
+    if args.report:
+        results = [run_one(s, base) for s in todo if (base / "runs" / run_name(s) / "metrics.json").exists()]
+        print(f"{len(results)} finished", flush=True)
+    else:
+        with ThreadPoolExecutor(max_workers=args.jobs) as pool:
+            results = list(pool.map(lambda s: run_one(s, base), todo))
+    seeds = sorted({r["seed"] for r in results if r["world"] in WORLDS})
+    zero = {
+        (w, s): zero_reward_evd(w, s, base) for w in WORLDS if not args.only or w in args.only for s in seeds
+    }
+    command = "python scripts/run_benchmarks.py" + "".join(
+        f" {flag} {' '.join(map(str, v))}"
+        for flag, v, default in (
+            ("--only", args.only, []),
+            ("--seeds", args.seeds, [0, 1, 2, 3, 4]),
+            ("--demos", args.demos, DEMOS),
+            ("--ablation", args.ablation, DEMOS),
+            ("--peer", args.peer, DEMOS),
+        )
+        if v != default
     )
-    md = tables(results, args.seeds, command)
+    md = tables(results, zero, seeds, command)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    (out / "results.md").write_text(md)
-    (out / "results.json").write_text(json.dumps(results, indent=2))
+    (out / "results.json").write_text(
+        json.dumps(
+            {
+                "command": command,
+                "zero_reward_evd": {f"{w}_s{s}": v for (w, s), v in zero.items()},
+                "runs": results,
+            },
+            indent=2,
+        )
+    )
+    (out / "results_tables.md").write_text(md)
     print(md)
 
 

@@ -107,6 +107,8 @@ def export_run(ckpt: str | Path, out: str | Path | None = None, opset: int | Non
         "demonstrations": len(ds),
         "trained_on_maps": trained_on.get("train_maps"),
         "trained_on_demonstrations": trained_on.get("train_demos"),
+        "augment": trained_on.get("augment", "none"),  # recorded ones; x augmented_copies in training
+        "augmented_copies": trained_on.get("augmented_copies", 1),
         "split": list(run_cfg.data.split),
         "algorithm": run_cfg.trainer.algorithm,
         "objective": run_cfg.trainer.get("objective", "visitation"),

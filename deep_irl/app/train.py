@@ -50,6 +50,7 @@ from deep_irl.app.common import (
 )
 from deep_irl.app.config import TRAIN_RULES, ConfigError, check_config, check_data_choice
 from deep_irl.data import DatasetError, Problem
+from deep_irl.data.augment import GROUPS
 from deep_irl.eval.evaluate import evaluate
 from deep_irl.files import atomic_write
 from deep_irl.rewards import RewardNet
@@ -173,18 +174,23 @@ def _run_locked(cfg: DictConfig, run_dir: Path, overrides: Sequence[str], job) -
     kw = planner_kwargs(cfg)
     logger = Logger(str(run_dir / "tb") if cfg.logger.enabled and job.is_main else None)
     tcfg = cfg.trainer
+    # Recorded maps and demonstrations: augmented copies (data.augment) are counted apart.
+    copies = len(GROUPS[cfg.data.get("augment") or "none"])
     trained_on = {
-        "train_maps": train_p.n_maps,
-        "train_demos": len(train_p.demos),
+        "train_maps": train_p.n_maps // copies,
+        "train_demos": len(train_p.demos) // copies,
+        "augment": cfg.data.get("augment") or "none",
+        "augmented_copies": copies,
         "feature_names": train_p.feature_names,
     }
     extra = {"provenance": provenance, "trained_on": trained_on}
     log.info(
-        "run dir %s | %s | train %d maps / %d demos",
+        "run dir %s | %s | train %d maps / %d demos%s",
         display_path(run_dir),
         type(model).__name__,
-        train_p.n_maps,
-        len(train_p.demos),
+        trained_on["train_maps"],
+        trained_on["train_demos"],
+        f" (x{copies} by data.augment={trained_on['augment']})" if copies > 1 else "",
     )
 
     def evaluate_on(net, problem: Problem, paths: bool = True) -> dict:

@@ -5,9 +5,10 @@ descends one of two objectives through it:
 
 * ``visitation``: :func:`deep_irl.planning.maxent_loss`, whose gradient with respect to the
   reward is exactly D - D_E (expected minus expert visitations; no graph through the planner);
-* ``likelihood``: the exact negative log-likelihood of the demonstrated actions, by autograd
-  through log-space soft value iteration (needed when sampled visitations are no policy's, e.g.
-  with slip).
+* ``likelihood``: the exact negative log-likelihood of the demonstrated actions (needed when
+  sampled visitations are no policy's, e.g. with slip): by autograd through log-space soft value
+  iteration with a finite horizon; with ``horizon=None`` (discounted, stationary policy) by the
+  implicit gradient of :mod:`deep_irl.planning.stationary` (two visitation passes, no graph).
 
 The caller supplies what lies above training in the data flow as callables: ``validate`` (held-out
 metrics, from :mod:`deep_irl.eval`) and ``checkpoint`` (where and how to save). The loop is what
