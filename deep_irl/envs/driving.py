@@ -41,6 +41,7 @@ from deep_irl.envs.highway import (
     make_env,
     time_quantization,
 )
+from deep_irl.envs.traffic import leader_headway
 from deep_irl.mdp import TabularMDP
 from deep_irl.planning import value_iteration
 
@@ -111,7 +112,9 @@ class LatticePlanner:
 
     def lattice(self, env: Any) -> Lattice:
         """The lattice at the env's current state."""
-        return build_lattice(env, self.settings.horizon_s, time_quantization(env, self.settings))
+        return build_lattice(
+            env, self.settings.horizon_s, time_quantization(env, self.settings), self.settings.traffic
+        )
 
     def reward(self, lattice: Lattice) -> np.ndarray:
         """The reward planned with: (S,) from ``reward_fn`` or the env's (A, S) / (S,)."""
@@ -179,13 +182,18 @@ def run_episode(
 ) -> dict:
     """One episode from ``env.reset(seed=seed)``; returns its record.
 
-    ``on_step`` (optional) receives, before each step, ``{"step", "action", "env"}``.
+    ``on_step`` (optional) receives, before each step, ``{"step", "action", "env"}``. Besides the
+    actions the record holds, after every step, the ego's lane id (``lanes``, the lane at reset
+    first), its time headway to its leader (``headways``, s, nan without one: :func:`leader_headway`)
+    and the distance driven (``distance_m``, forward speed x policy period, summed).
     """
     if hasattr(policy, "reset"):
         policy.reset(seed)
     env.reset(seed=seed)
-    ret, steps, crashed = 0.0, 0, False
+    dt = 1.0 / float(env.unwrapped.config["policy_frequency"])
+    ret, steps, crashed, dist = 0.0, 0, False, 0.0
     speeds, right, actions = [], [], []
+    lanes, headways = [ego_facts(env)[2]], []
     while True:
         a = int(policy(env))
         if not 0 <= a < N_ACTIONS:
@@ -196,9 +204,12 @@ def run_episode(
         ret += float(r)
         steps += 1
         actions.append(a)
-        s, rl, _ = ego_facts(env)
+        s, rl, lane = ego_facts(env)
         speeds.append(s)
         right.append(rl)
+        lanes.append(lane)
+        headways.append(leader_headway(env))
+        dist += max(s, 0.0) * dt
         crashed = bool(info.get("crashed", env.unwrapped.vehicle.crashed))
         if terminated or truncated or (max_steps is not None and steps >= max_steps):
             break
@@ -210,6 +221,9 @@ def run_episode(
         "speeds": speeds,
         "rightmost": right,
         "actions": actions,
+        "lanes": lanes,
+        "headways": headways,
+        "distance_m": dist,
     }
 
 
@@ -229,14 +243,17 @@ def evaluate(
     reward, summed per episode), ``returns``, ``mean_speed`` (m/s, forward speed after each
     step, over all steps), ``right_lane_share`` (share of steps ending in the right-most lane),
     ``episode_lengths``, ``mean_length``, ``crashed`` (per episode), ``action_histogram`` (name ->
-    count), ``action_share`` and ``wall_s``.
+    count), ``action_share``, ``lane_changes_per_km`` (changes of the ego's lane id, over the
+    distance driven), ``lane_share`` (share of steps ending in each lane, left-most first),
+    ``headways`` (every finite leader headway after a step, s), ``mean_headway`` and ``wall_s``.
     """
     if episodes < 1:
         raise ValueError(f"episodes must be >= 1, got {episodes}")
     cap = settings.max_steps if max_steps is None else max_steps
     env = make_env(settings)
+    n_lanes = int(env.unwrapped.config.get("lanes_count", 1))
     t0 = time.perf_counter()
-    records = []
+    records: list[dict] = []
     try:
         every = max(1, episodes // 10)
         for k in range(episodes):
@@ -262,6 +279,11 @@ def evaluate(
     crashes = int(sum(r["crashed"] for r in records))
     returns = [float(r["return"]) for r in records]
     lengths = [int(r["length"]) for r in records]
+    changes = sum(int(np.count_nonzero(np.diff(r["lanes"]))) for r in records)
+    km = sum(r["distance_m"] for r in records) / 1000.0
+    lanes = np.concatenate([r["lanes"][1:] for r in records]).astype(np.int64)
+    headways = np.concatenate([r["headways"] for r in records])
+    headways = headways[np.isfinite(headways)]
     return {
         "episodes": episodes,
         "seed": seed,
@@ -276,6 +298,10 @@ def evaluate(
         "crashed": [bool(r["crashed"]) for r in records],
         "action_histogram": {name: int(c) for name, c in zip(ACTION_NAMES, counts, strict=True)},
         "action_share": {name: float(c / counts.sum()) for name, c in zip(ACTION_NAMES, counts, strict=True)},
+        "lane_changes_per_km": changes / km if km > 0 else 0.0,
+        "lane_share": (np.bincount(lanes, minlength=n_lanes) / len(lanes)).tolist(),
+        "headways": headways.tolist(),
+        "mean_headway": float(headways.mean()) if len(headways) else float("nan"),
         "wall_s": time.perf_counter() - t0,
     }
 

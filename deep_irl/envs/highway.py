@@ -35,6 +35,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from deep_irl.envs.traffic import TRAFFIC_FEATURE_NAMES, traffic_features
 from deep_irl.mdp import TabularMDP
 
 ACTION_NAMES: tuple[str, ...] = ("LANE_LEFT", "IDLE", "LANE_RIGHT", "FASTER", "SLOWER")
@@ -71,6 +72,9 @@ last_step: 1 at j = T - 1 (the end-of-horizon terminal nodes);
 bias: 1 on every real node (0 on padding).
 """
 
+DRIVER_FEATURE_NAMES: tuple[str, ...] = FEATURE_NAMES + TRAFFIC_FEATURE_NAMES
+""":data:`FEATURE_NAMES` plus the traffic features of deep_irl.envs.traffic (``traffic=True``)."""
+
 DEFAULT_HORIZON_S = 10.0
 
 EXPERT_ENV_CONFIG: dict[str, Any] = {
@@ -93,6 +97,7 @@ class HighwaySettings:
         time_quantization: seconds per lattice step; None: 1 / policy_frequency (as
             ``to_finite_mdp``).
         max_steps: cap on decisions per episode (None: the env's own duration).
+        traffic: add the traffic node features (:data:`DRIVER_FEATURE_NAMES`) to the lattice.
     """
 
     env_id: str = "highway-fast-v0"
@@ -100,6 +105,7 @@ class HighwaySettings:
     horizon_s: float = DEFAULT_HORIZON_S
     time_quantization: float | None = None
     max_steps: int | None = None
+    traffic: bool = False
 
     def replace(self, **changes: Any) -> HighwaySettings:
         """A copy with some fields changed."""
@@ -109,6 +115,7 @@ class HighwaySettings:
             "horizon_s": self.horizon_s,
             "time_quantization": self.time_quantization,
             "max_steps": self.max_steps,
+            "traffic": self.traffic,
         }
         kw.update(changes)
         return HighwaySettings(**kw)
@@ -363,6 +370,7 @@ def build_lattice(
     env: Any,
     horizon_s: float = DEFAULT_HORIZON_S,
     quantization: float | None = None,
+    traffic: bool = False,
 ) -> Lattice:
     """The TTC lattice of ``env``'s current state (a gym env or its unwrapped highway-env).
 
@@ -370,6 +378,8 @@ def build_lattice(
         env: a highway-env environment with a ``DiscreteMetaAction`` ego (5 meta-actions).
         horizon_s: the prediction horizon in seconds.
         quantization: seconds per step; None: 1 / policy_frequency.
+        traffic: append the traffic features (deep_irl.envs.traffic; names
+            :data:`DRIVER_FEATURE_NAMES`).
     """
     u = env.unwrapped
     actions = getattr(u.action_type, "actions", None)
@@ -393,12 +403,16 @@ def build_lattice(
     terminal = (grid == 1).reshape(-1).copy()
     terminal |= np.arange(grid.size) % shape[2] == shape[2] - 1
     state_r, action_r = lattice_reward(grid, u.config)
+    features, names = node_features(grid), FEATURE_NAMES
+    if traffic:
+        extra = traffic_features(env, shape, np.asarray(ego.target_speeds), dt)  # type: ignore[arg-type]
+        features, names = np.concatenate([features, extra], axis=1), DRIVER_FEATURE_NAMES
     return Lattice(
         next_state=transition_table(shape),  # type: ignore[arg-type]
         available=available,
         terminal=terminal,
-        features=node_features(grid),
-        feature_names=FEATURE_NAMES,
+        features=features,
+        feature_names=names,
         env_reward=state_r,
         action_reward=action_r,
         root=root,

@@ -1,0 +1,219 @@
+"""Demonstrations of a driving style on the TTC lattice, as a ``LatticeDataset`` (docs/highway.md).
+
+Each policy step of an episode becomes one lattice: the lattice built at that step (with the
+traffic features), the decision as nodes [root, next_state[root, a]] with actions [a] ([root] when
+the lattice marks the root terminal). For a driver model (deep_irl.envs.drivers) the decision is
+read off what the vehicle did until the next policy step (:func:`~deep_irl.envs.drivers.meta_action`);
+for ``vi`` it is the lattice planner's own choice. Crashed episodes are dropped unless
+``keep_crashed``. Episode k at density d uses ``env.reset(seed=seeds[k])``; the seeds and
+densities are listed in ``meta``. Collection is deterministic for given seeds.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import numpy as np
+
+from deep_irl.data import LatticeDataset
+from deep_irl.envs.drivers import DRIVER_MODELS, STYLES, EgoSnapshot, install_driver, meta_action
+from deep_irl.envs.driving import ego_facts, expert_policy
+from deep_irl.envs.highway import ACTION_NAMES, EXPERT_SETTINGS, HighwaySettings, Lattice, build_lattice
+
+TRAIN_SEEDS_START = 0
+"""Training episodes use seeds 0, 1, ... at every density."""
+EVAL_SEEDS_START = 100_000
+"""Evaluation episodes use seeds 100000, 100001, ...: disjoint from every training seed."""
+
+
+def style_settings(density: float, base: HighwaySettings = EXPERT_SETTINGS) -> HighwaySettings:
+    """``base`` at ``vehicles_density = density``, with the traffic features on."""
+    return base.replace(config={**dict(base.config), "vehicles_density": float(density)}, traffic=True)
+
+
+def drive_style(
+    style: str, settings: HighwaySettings, seed: int, max_steps: int | None = None
+) -> tuple[list[Lattice], list[dict[str, Any]], bool]:
+    """One episode of ``style`` from ``env.reset(seed=seed)``: (lattices, rows, crashed)."""
+    from deep_irl.envs.highway import make_env
+
+    if style not in STYLES:
+        raise ValueError(f"unknown driver style {style!r}: expected one of {', '.join(STYLES)}")
+    env = make_env(settings)
+    cap = settings.max_steps if max_steps is None else max_steps
+    planner = expert_policy(settings) if style == "vi" else None
+    lattices: list[Lattice] = []
+    rows: list[dict[str, Any]] = []
+    crashed = False
+    try:
+        env.reset(seed=seed)
+        if style in DRIVER_MODELS:
+            install_driver(env, style)
+        while True:
+            speed, _, _ = ego_facts(env)
+            before = EgoSnapshot.of(env)
+            if planner is not None:
+                dec = planner.decide(env)
+                lat, action = dec.lattice, dec.action
+            else:
+                lat = build_lattice(
+                    env, settings.horizon_s, settings.time_quantization, traffic=settings.traffic
+                )
+                action = 1
+            _, r, terminated, truncated, info = env.step(action)
+            crashed = bool(info.get("crashed", env.unwrapped.vehicle.crashed))
+            if planner is None:
+                mapped = meta_action(before, EgoSnapshot.of(env), lat.available[lat.root])
+            else:
+                mapped = None
+            h, i, _ = lat.root_state
+            lattices.append(lat)
+            rows.append(
+                {
+                    "step": len(rows),
+                    "speed": speed,
+                    "speed_index": h,
+                    "lane": i,
+                    "reward": float(r),
+                    "root": lat.root,
+                    "action": action if mapped is None else mapped.action,
+                    "ambiguous": False if mapped is None else mapped.ambiguous,
+                    "unavailable": False if mapped is None else mapped.unavailable,
+                    "root_terminal": bool(lat.terminal[lat.root]),
+                }
+            )
+            if terminated or truncated or (cap is not None and len(rows) >= cap):
+                break
+    finally:
+        env.close()
+    return lattices, rows, crashed
+
+
+def collect_style(
+    style: str,
+    densities: Sequence[float],
+    episodes: int,
+    seed: int = TRAIN_SEEDS_START,
+    base: HighwaySettings = EXPERT_SETTINGS,
+    keep_crashed: bool = False,
+    progress: Callable[[str], None] | None = None,
+) -> tuple[LatticeDataset, dict]:
+    """``episodes`` episodes of ``style`` at each density (seeds seed .. seed + episodes - 1).
+
+    Returns the dataset (``extras``: episode, seed, density, step, speed, speed_index, lane,
+    crashed, reward, root, root_terminal, ambiguous, unavailable, n_real, grid_shape) and a
+    summary (crashes per density, the mapping's ambiguity and unavailability rates, wall time)."""
+    t0 = time.perf_counter()
+    lattices: list[Lattice] = []
+    rows: list[dict[str, Any]] = []
+    crashed_eps: dict[str, list[int]] = {}
+    n_ep = 0
+    for d in densities:
+        settings = style_settings(d, base)
+        crashed_eps[str(float(d))] = []
+        for k in range(episodes):
+            s = seed + k
+            lats, ep_rows, crashed = drive_style(style, settings, s)
+            if crashed:
+                crashed_eps[str(float(d))].append(s)
+            if not crashed or keep_crashed:
+                for row in ep_rows:
+                    row.update(episode=n_ep, seed=s, density=float(d), crashed=crashed)
+                lattices.extend(lats)
+                rows.extend(ep_rows)
+            n_ep += 1
+            if progress is not None:
+                progress(
+                    f"{style} density {d}: episode {k + 1}/{episodes}, {len(rows)} decisions, "
+                    f"{time.perf_counter() - t0:.0f} s"
+                )
+    if not rows:
+        raise RuntimeError(f"{style}: no decisions kept: every episode crashed (keep_crashed=False)")
+    ds = to_dataset(lattices, rows)
+    import highway_env
+
+    actions = np.array([r["action"] for r in rows])
+    summary = {
+        "style": style,
+        "decisions": len(rows),
+        "episodes_per_density": episodes,
+        "crashed_seeds": crashed_eps,
+        "ambiguous_rate": float(np.mean([r["ambiguous"] for r in rows])),
+        "unavailable_rate": float(np.mean([r["unavailable"] for r in rows])),
+        "action_share": {n: float(np.mean(actions == a)) for a, n in enumerate(ACTION_NAMES)},
+        "wall_s": time.perf_counter() - t0,
+    }
+    ds.meta = {
+        "generator": "deep_irl.envs.demos.collect_style (scripts/collect_drivers.py)",
+        "highway_env_version": getattr(highway_env, "__version__", "unknown"),
+        "style": style,
+        "driver_model": DRIVER_MODELS.get(style, "deep_irl lattice value iteration (expert_policy)"),
+        "env_id": base.env_id,
+        "env_config": dict(base.config),
+        "densities": [float(d) for d in densities],
+        "seeds": list(range(seed, seed + episodes)),
+        "seeds_note": "every density uses these seeds; evaluation seeds start at "
+        f"{EVAL_SEEDS_START} (deep_irl.envs.demos.EVAL_SEEDS_START), disjoint from them",
+        "horizon_s": base.horizon_s,
+        "keep_crashed": keep_crashed,
+        "crashed_seeds": crashed_eps,
+        "mapping": "deep_irl.envs.drivers.meta_action (docs/highway.md)",
+        "ambiguous_rate": summary["ambiguous_rate"],
+        "unavailable_rate": summary["unavailable_rate"],
+        "docs": "docs/highway.md",
+    }
+    return ds, summary
+
+
+def to_dataset(lattices: Sequence[Lattice], rows: Sequence[dict[str, Any]]) -> LatticeDataset:
+    """Lattices and their decision rows as one ``LatticeDataset`` (split by ``episode``)."""
+    S = max(lat.n_states for lat in lattices)
+    pads = [lat.padded(S) for lat in lattices]
+    trajectories, actions = [], []
+    for lat, row in zip(lattices, rows, strict=True):
+        a = int(row["action"])
+        if lat.terminal[lat.root]:
+            trajectories.append(np.array([lat.root], dtype=np.int64))
+        else:
+            trajectories.append(np.array([lat.root, lat.next_state[lat.root, a]], dtype=np.int64))
+        actions.append(np.array([a], dtype=np.int64))
+    col = {k: [r[k] for r in rows] for k in rows[0]}
+    dtypes = {"speed": np.float32, "reward": np.float32, "density": np.float32}
+    bools = {"crashed", "root_terminal", "ambiguous", "unavailable"}
+    extras = {
+        k: np.asarray(col[k], dtype=bool if k in bools else dtypes.get(k, np.int64))
+        for k in (
+            "episode",
+            "seed",
+            "density",
+            "step",
+            "speed",
+            "speed_index",
+            "lane",
+            "crashed",
+            "reward",
+            "root",
+            "root_terminal",
+            "ambiguous",
+            "unavailable",
+        )
+        if k in col
+    }
+    extras["n_real"] = np.array([lat.n_real for lat in lattices], dtype=np.int64)
+    extras["grid_shape"] = np.array([lat.shape for lat in lattices], dtype=np.int64)
+    return LatticeDataset(
+        node_features=np.stack([p.features for p in pads]).astype(np.float32),
+        next_state=np.stack([p.next_state for p in pads]).astype(np.int64),
+        available=np.stack([p.available for p in pads]),
+        terminal=np.stack([p.terminal for p in pads]),
+        feature_names=list(lattices[0].feature_names),
+        trajectories=trajectories,
+        traj_map=np.arange(len(rows), dtype=np.int64),
+        actions=actions,
+        true_reward=np.stack([p.env_reward for p in pads]).astype(np.float32),
+        action_names=list(ACTION_NAMES),
+        extras=extras,
+        map_group=np.asarray(extras["episode"], dtype=np.int64),
+    )

@@ -1,0 +1,138 @@
+"""highway-env's driver models as experts: the decision -> meta-action mapping, the traffic
+features, deterministic collection and the dataset (deep_irl.envs.drivers / traffic / demos)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+pytest.importorskip("highway_env")
+
+from highway_env.vehicle.kinematics import Vehicle  # noqa: E402
+
+from deep_irl.envs import EXPERT_SETTINGS, build_lattice, make_env  # noqa: E402
+from deep_irl.envs.demos import collect_style, drive_style, style_settings  # noqa: E402
+from deep_irl.envs.drivers import (  # noqa: E402
+    EgoSnapshot,
+    MappedDecision,
+    install_driver,
+    meta_action,
+)
+from deep_irl.envs.highway import DRIVER_FEATURE_NAMES, FASTER, IDLE, LANE_LEFT, LANE_RIGHT, SLOWER  # noqa: E402
+from deep_irl.envs.traffic import HEADWAY_MAX_S  # noqa: E402
+
+F = {name: k for k, name in enumerate(DRIVER_FEATURE_NAMES)}
+
+
+def snap(lane: int = 1, target: int = 1, speed: float = 25.0) -> EgoSnapshot:
+    return EgoSnapshot(lane=lane, target_lane=target, speed=speed)
+
+
+# ---------------------------------------------------------------------- the mapping, by rule
+def test_mapping_rules():
+    assert meta_action(snap(), snap(target=0)) == MappedDecision(LANE_LEFT)
+    assert meta_action(snap(), snap(target=2)) == MappedDecision(LANE_RIGHT)
+    assert meta_action(snap(), snap(speed=26.0)) == MappedDecision(FASTER)
+    assert meta_action(snap(), snap(speed=24.0)) == MappedDecision(SLOWER)
+    assert meta_action(snap(), snap(speed=25.9)) == MappedDecision(IDLE)
+    # lane change and speed change in one step: the lane change wins, flagged ambiguous
+    assert meta_action(snap(), snap(target=0, speed=23.0)) == MappedDecision(LANE_LEFT, ambiguous=True)
+    # FASTER at the lattice's top speed is not available there: IDLE, flagged
+    av = np.array([True, True, True, False, True])
+    assert meta_action(snap(), snap(speed=27.0), av) == MappedDecision(IDLE, unavailable=True)
+
+
+# ---------------------------------------------------------------------- the mapping, on scenes
+def scene(ahead: list[tuple[float, float]], lane: int = 1, lane_change: bool = True):
+    """highway-fast with the IDM driver as ego (25 m/s, lane ``lane``) and vehicles (gap m, speed
+    m/s) ahead of it in its lane, nothing else on the road."""
+    cfg = {**dict(EXPERT_SETTINGS.config), "initial_lane_id": lane}
+    env = make_env(EXPERT_SETTINGS.replace(config=cfg))
+    env.reset(seed=0)
+    u = env.unwrapped
+    u.road.vehicles = [u.vehicle]
+    ego = install_driver(env, "idm")
+    ego.enable_lane_change = lane_change
+    ln = u.road.network.get_lane(ego.lane_index)
+    s0 = ln.local_coordinates(ego.position)[0]
+    for gap, speed in ahead:
+        u.road.vehicles.append(Vehicle(u.road, ln.position(s0 + gap, 0.0), ln.heading_at(s0 + gap), speed))
+    return env
+
+
+def mapped_step(env) -> MappedDecision:
+    lat = build_lattice(env)
+    before = EgoSnapshot.of(env)
+    env.step(IDLE)  # ignored by the driver model
+    return meta_action(before, EgoSnapshot.of(env), lat.available[lat.root])
+
+
+def test_free_road_accelerates_to_faster():
+    env = scene([])
+    assert mapped_step(env).action == FASTER  # 25 -> 30 m/s desired: IDM accelerates > 1 m/s in 1 s
+    env.close()
+
+
+def test_slow_leader_without_lane_change_is_slower():
+    env = scene([(20.0, 15.0)], lane_change=False)
+    assert mapped_step(env).action == SLOWER
+    env.close()
+
+
+def test_slow_leader_with_free_neighbour_lanes_is_a_lane_change():
+    env = scene([(25.0, 15.0)])
+    acts = [mapped_step(env).action for _ in range(2)]
+    assert LANE_LEFT in acts or LANE_RIGHT in acts
+    env.close()
+
+
+def test_driver_ignores_the_step_action():
+    a, b = scene([]), scene([])
+    a.step(LANE_LEFT)
+    b.step(SLOWER)
+    np.testing.assert_allclose(a.unwrapped.vehicle.position, b.unwrapped.vehicle.position)
+    a.close()
+    b.close()
+
+
+# ---------------------------------------------------------------------- traffic features
+def test_traffic_features_of_a_leader():
+    env = scene([(30.0, 20.0)])
+    lat = build_lattice(env, traffic=True)
+    assert lat.feature_names == DRIVER_FEATURE_NAMES and lat.features.shape == (90, len(DRIVER_FEATURE_NAMES))
+    h, i = 1, 1  # 25 m/s, the ego's lane
+    root = lat.encode(h, i, 0)
+    gap = 30.0 - 5.0  # bumper to bumper (two 5 m vehicles)
+    np.testing.assert_allclose(lat.features[root, F["headway"]], gap / 25.0 / HEADWAY_MAX_S, atol=1e-5)
+    np.testing.assert_allclose(lat.features[root, F["closing_speed"]], 0.5, atol=1e-5)  # 5 m/s of 10
+    assert (
+        lat.features[root, F["lane_change"]] == 0 and lat.features[lat.encode(h, 0, 1), F["lane_change"]] == 1
+    )
+    # the empty left lane: free headway, no follower, speed at the (absent) flow
+    left = lat.encode(h, 0, 0)
+    assert lat.features[left, F["headway"]] == 1 and lat.features[left, F["rear_gap"]] == 1
+    assert lat.features[left, F["flow_speed"]] == 0.5
+    assert np.all((lat.features >= 0) & (lat.features <= 1))
+    env.close()
+
+
+# ---------------------------------------------------------------------- collection
+def test_collection_is_deterministic_per_seed():
+    settings = style_settings(1.0).replace(max_steps=4)
+    a_lat, a_rows, _ = drive_style("aggressive", settings, seed=7)
+    b_lat, b_rows, _ = drive_style("aggressive", settings, seed=7)
+    assert [r["action"] for r in a_rows] == [r["action"] for r in b_rows]
+    for x, y in zip(a_lat, b_lat, strict=True):
+        np.testing.assert_array_equal(x.features, y.features)
+
+
+def test_collected_dataset_validates(tmp_path):
+    base = EXPERT_SETTINGS.replace(max_steps=3)
+    ds, summary = collect_style("defensive", [0.6, 1.5], episodes=1, seed=3, base=base, keep_crashed=True)
+    ds.validate()
+    assert ds.feature_names == list(DRIVER_FEATURE_NAMES)
+    np.testing.assert_allclose(sorted(set(ds.extras["density"].tolist())), [0.6, 1.5], rtol=1e-6)
+    assert ds.meta["seeds"] == [3] and ds.meta["densities"] == [0.6, 1.5]
+    assert 0.0 <= summary["ambiguous_rate"] <= 1.0
+    ds.save(tmp_path / "d.npz")
+    type(ds).load(tmp_path / "d.npz").validate()
