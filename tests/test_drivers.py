@@ -136,3 +136,51 @@ def test_collected_dataset_validates(tmp_path):
     assert 0.0 <= summary["ambiguous_rate"] <= 1.0
     ds.save(tmp_path / "d.npz")
     type(ds).load(tmp_path / "d.npz").validate()
+
+
+# ---------------------------------------------------------------------- train + drive, end to end
+def test_tiny_train_and_drive_end_to_end(tmp_path, capsys):
+    """experiment=highway_drivers trains a few steps on the shipped IDM data, then deep-irl-eval
+    drives it at an untrained density with another style's expert, set from the command line."""
+    from hydra import compose, initialize_config_dir
+
+    from deep_irl.app.common import CONF_DIR
+    from deep_irl.app.evaluate import run_eval
+    from deep_irl.app.train import compose_config, run
+
+    cfg = compose_config(
+        [
+            "experiment=highway_drivers",
+            "debug=fast",
+            "data.max_maps=120",
+            "trainer.steps=10",
+            "trainer.batch_maps=16",
+            "logger.enabled=false",
+        ]
+    )
+    assert list(cfg.data.densities) == [0.6, 1.0]
+    res = run(cfg, tmp_path / "run")
+    assert res.metrics["test/nll"] < 1.61  # better than uniform over 5 actions
+    with initialize_config_dir(config_dir=CONF_DIR, version_base="1.3"):
+        ecfg = compose(
+            config_name="eval",
+            overrides=[
+                f"ckpt={tmp_path / 'run'}",
+                "driving.episodes=1",
+                "driving.max_steps=3",
+                "driving.density=1.5",
+                "driving.simulation_frequency=15",
+                "driving.env_id=highway-fast-v0",
+                "driving.style=aggressive",
+                "driving.baselines=[expert,speed_risk]",
+                "driving.record=false",
+            ],
+        )
+    metrics = run_eval(ecfg)
+    assert {
+        "driving/learned/crash_rate",
+        "driving/expert/lane_changes_per_km",
+        "driving/speed_risk/mean_speed",
+    } <= set(metrics)
+    out = capsys.readouterr().out
+    assert "written to" in out

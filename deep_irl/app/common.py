@@ -84,7 +84,28 @@ def load_data(cfg: DictConfig) -> GridDataset | LatticeDataset:
     ``data.max_array_gb``)."""
     gb = cfg.data.get("max_array_gb")
     ds = load_dataset(resolve_path(cfg.data.path), None if gb is None else int(float(gb) * 2**30))
+    densities = cfg.data.get("densities")
+    if densities is not None:
+        ds = select_densities(ds, [float(d) for d in densities])
     return apply_incomplete(ds, str(cfg.data.get("incomplete") or "truncate"))
+
+
+def select_densities(ds, densities: list[float]):
+    """The lattices of a driving dataset collected at the given ``vehicles_density`` values
+    (``extras.density``; data.densities)."""
+    if not isinstance(ds, LatticeDataset) or "density" not in ds.extras:
+        raise DatasetError(
+            f"{ds.source}: data.densities={densities} needs a lattice dataset with extras.density "
+            "(scripts/collect_drivers.py writes it); set data.densities=null for this file."
+        )
+    dens = np.asarray(ds.extras["density"], dtype=np.float64)
+    keep = np.flatnonzero(np.any(np.isclose(dens[:, None], np.asarray(densities)[None], atol=1e-4), axis=1))
+    if len(keep) == 0:
+        have = sorted({round(float(d), 4) for d in dens})
+        raise DatasetError(
+            f"{ds.source}: no decisions at data.densities={densities}; the file holds densities {have}."
+        )
+    return ds.subset(keep)
 
 
 def apply_incomplete(ds, policy: str):

@@ -15,6 +15,8 @@ from pathlib import Path
 
 from omegaconf import DictConfig, ListConfig, OmegaConf
 
+from deep_irl.envs.drivers import STYLES
+
 
 class ConfigError(ValueError):
     """A config value is not allowed; the message names the key, the value and what is allowed."""
@@ -111,6 +113,18 @@ def nonempty_str(v) -> str | None:
     return None if isinstance(v, str) and v.strip() else "a non-empty string"
 
 
+def positive_list_or_null(v) -> str | None:
+    if v is None:
+        return None
+    if isinstance(v, (list, tuple, ListConfig)) and len(v) > 0 and all(_is_num(x) and x > 0 for x in v):
+        return None
+    return "a non-empty list of numbers > 0 (e.g. [0.6, 1.0]) or null"
+
+
+def str_or_null(v) -> str | None:
+    return None if v is None or (isinstance(v, str) and v.strip()) else "a non-empty string or null"
+
+
 def int_list(lo: int = 1) -> Rule:
     def rule(v):
         if isinstance(v, (list, tuple, ListConfig)) and len(v) > 0 and all(_is_int(x) and x >= lo for x in v):
@@ -131,6 +145,8 @@ TRAIN_RULES: dict[str, Rule] = {
     "data.augment": one_of("none", "flips", "d4"),
     "data.incomplete": one_of("truncate", "drop", "error"),
     "data.max_array_gb": number(0.0, lo_open=True),
+    "data.style": one_of(*STYLES),
+    "data.densities": positive_list_or_null,
     "model.hidden": integer(1),
     "model.depth": integer(0),
     "model.head_depth": integer(0),
@@ -185,6 +201,13 @@ EVAL_RULES: dict[str, Rule] = {
     "split": one_of("train", "val", "test", "all"),
     "batch_maps": integer(1),
     "device": device,
+    "driving.episodes": integer(0),
+    "driving.seed": integer(0, nullable=True),
+    "driving.env_id": str_or_null,
+    "driving.density": number(0.0, lo_open=True, nullable=True),
+    "driving.simulation_frequency": integer(1, nullable=True),
+    "driving.max_steps": integer(1, nullable=True),
+    "driving.style": one_of(None, *STYLES),
 }
 
 

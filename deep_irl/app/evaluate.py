@@ -88,13 +88,48 @@ def run_eval(cfg: DictConfig) -> dict:
     return metrics
 
 
+def driving_settings(d: DictConfig, ds: LatticeDataset):
+    """(HighwaySettings, expert style) for closed-loop driving: the dataset's env id and config
+    (meta.env_id / env_config), overridden by driving.env_id / density / simulation_frequency; the
+    traffic features on when the dataset has them; the style from driving.style or meta.style."""
+    from deep_irl.envs.highway import DRIVER_FEATURE_NAMES, EXPERT_SETTINGS, HighwaySettings
+
+    meta = ds.meta or {}
+    config = dict(meta.get("env_config") or EXPERT_SETTINGS.config)
+    if d.get("density") is not None:
+        config["vehicles_density"] = float(d.density)
+    if d.get("simulation_frequency") is not None:
+        config["simulation_frequency"] = int(d.simulation_frequency)
+    settings = HighwaySettings(
+        env_id=str(d.get("env_id") or meta.get("env_id") or EXPERT_SETTINGS.env_id),
+        config=config,
+        horizon_s=float(meta.get("horizon_s") or EXPERT_SETTINGS.horizon_s),
+        traffic=tuple(ds.feature_names) == DRIVER_FEATURE_NAMES,
+        max_steps=None if d.get("max_steps") is None else int(d.max_steps),
+    )
+    return settings, str(d.get("style") or meta.get("style") or "vi")
+
+
 def drive(model, ds: LatticeDataset, cfg: DictConfig, run_dir: Path) -> dict:
     """Closed-loop driving against the baselines, a recorded episode and reward-per-feature plots,
     logged to the run's TensorBoard; returns flat metrics (driving/<policy>/<metric>)."""
+    from deep_irl.envs.demos import EVAL_SEEDS_START
     from deep_irl.eval import driving
 
     d = cfg.driving
-    results = driving.closed_loop(model, int(d.episodes), int(d.seed), tuple(d.baselines), progress=log.info)
+    settings, style = driving_settings(d, ds)
+    seed = EVAL_SEEDS_START if d.seed is None else int(d.seed)
+    log.info(
+        "driving %s (%s) for %d episodes from seed %d; expert: %s",
+        settings.env_id,
+        ", ".join(f"{k}={v}" for k, v in settings.config.items()),
+        int(d.episodes),
+        seed,
+        style,
+    )
+    results = driving.closed_loop(
+        model, int(d.episodes), seed, tuple(d.baselines), progress=log.info, settings=settings, style=style
+    )
     flat = {
         f"driving/{p}/{k}": v
         for p, res in results.items()
@@ -108,7 +143,7 @@ def drive(model, ds: LatticeDataset, cfg: DictConfig, run_dir: Path) -> dict:
     logger.figure("reward/per_feature", driving.reward_feature_figure(model, ds), 0)
     if d.record:
         log.info("recording one episode of the learned policy")
-        frames = driving.record_learned_episode(model, seed=int(d.seed))
+        frames = driving.record_learned_episode(model, seed=seed, settings=settings)
         logger.video("driving/learned_episode", frames, 0)
         flat["driving/recorded_frames"] = int(len(frames))
     logger.close()

@@ -14,6 +14,12 @@ hydra:
   output_subdir: null
 driving:            # lattice (highway) runs: closed-loop driving in highway-env
   episodes: 50      # 0: skip
-  seed: 1000        # episodes use seeds seed .. seed + episodes - 1 (collection used 0..19)
-  baselines: [expert, idle, random]
+  seed: null        # episodes use seeds seed .. seed + episodes - 1; null: 100000.. (hidden: no
+                    # shipped dataset was collected on them; deep_irl.envs.demos.EVAL_SEEDS_START)
+  env_id: null      # highway-env id; null: the dataset's (meta.env_id), else highway-fast-v0
+  density: null     # vehicles_density; null: the dataset's env_config (0.6 for the shipped files)
+  simulation_frequency: null   # null: the dataset's env_config (15)
+  max_steps: null   # cap on decisions per episode (null: the env's duration, 30 for highway-fast)
+  style: null       # the expert baseline: idm | aggressive | defensive | vi; null: the dataset's meta.style (else vi)
+  baselines: [expert, idle, random]   # also: speed_risk (plan with the untuned reward speed - risk)
   record: true      # one episode of the learned policy as a TensorBoard video

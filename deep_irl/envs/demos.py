@@ -18,9 +18,16 @@ from typing import Any
 import numpy as np
 
 from deep_irl.data import LatticeDataset
-from deep_irl.envs.drivers import DRIVER_MODELS, STYLES, EgoSnapshot, install_driver, meta_action
+from deep_irl.envs.drivers import (
+    DRIVER_MODELS,
+    STYLES,
+    EgoSnapshot,
+    driver_class,
+    install_driver,
+    meta_action,
+)
 from deep_irl.envs.driving import ego_facts, expert_policy
-from deep_irl.envs.highway import ACTION_NAMES, EXPERT_SETTINGS, HighwaySettings, Lattice, build_lattice
+from deep_irl.envs.highway import ACTION_NAMES, EXPERT_SETTINGS, IDLE, HighwaySettings, Lattice, build_lattice
 
 TRAIN_SEEDS_START = 0
 """Training episodes use seeds 0, 1, ... at every density."""
@@ -61,7 +68,7 @@ def drive_style(
                 lat = build_lattice(
                     env, settings.horizon_s, settings.time_quantization, traffic=settings.traffic
                 )
-                action = 1
+                action = IDLE  # ignored by the driver model
             _, r, terminated, truncated, info = env.step(action)
             crashed = bool(info.get("crashed", env.unwrapped.vehicle.crashed))
             if planner is None:
@@ -217,3 +224,41 @@ def to_dataset(lattices: Sequence[Lattice], rows: Sequence[dict[str, Any]]) -> L
         extras=extras,
         map_group=np.asarray(extras["episode"], dtype=np.int64),
     )
+
+
+class RecordingExpert:
+    """A style's expert as a policy for :func:`deep_irl.envs.driving.evaluate` that also records
+    its decisions on the lattice (``lattices``, ``actions``): the expert's states, on which the
+    other policies' action agreement is measured. ``settings`` must be the evaluation's."""
+
+    def __init__(self, style: str, settings: HighwaySettings) -> None:
+        if style not in STYLES:
+            raise ValueError(f"unknown driver style {style!r}: expected one of {', '.join(STYLES)}")
+        self.style, self.settings = style, settings
+        self.planner = expert_policy(settings) if style == "vi" else None
+        self.lattices: list[Lattice] = []
+        self.actions: list[int] = []
+        self._pending: tuple[Lattice, EgoSnapshot] | None = None
+
+    def __call__(self, env: Any) -> int:
+        if self.planner is not None:
+            dec = self.planner.decide(env)
+            self.lattices.append(dec.lattice)
+            self.actions.append(dec.action)
+            return dec.action
+        if not isinstance(env.unwrapped.vehicle, driver_class(self.style)):
+            install_driver(env, self.style)
+        s = self.settings
+        self._pending = (
+            build_lattice(env, s.horizon_s, s.time_quantization, traffic=s.traffic),
+            EgoSnapshot.of(env),
+        )
+        return IDLE
+
+    def after_step(self, env: Any) -> None:
+        if self._pending is None:
+            return
+        lat, before = self._pending
+        self._pending = None
+        self.lattices.append(lat)
+        self.actions.append(meta_action(before, EgoSnapshot.of(env), lat.available[lat.root]).action)

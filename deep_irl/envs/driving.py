@@ -1,7 +1,8 @@
 """Closed-loop driving on highway-env: policies, evaluation, video frames.
 
 A policy is a callable ``policy(env) -> action`` on a (wrapped) highway-env environment; it may
-have a ``reset(seed)`` method, called at the start of every episode. Provided:
+have a ``reset(seed)`` method, called at the start of every episode, and an ``after_step(env)``
+method, called after every step (a driver model's decision is only known then). Provided:
 
 * :class:`LatticePlanner`: builds the TTC lattice at every decision, plans on it with hard value
   iteration over the lattice's finite horizon for a node reward and takes the best available
@@ -201,6 +202,8 @@ def run_episode(
         if on_step is not None:
             on_step({"step": steps, "action": a, "env": env})
         _, r, terminated, truncated, info = env.step(a)
+        if hasattr(policy, "after_step"):
+            policy.after_step(env)
         ret += float(r)
         steps += 1
         actions.append(a)

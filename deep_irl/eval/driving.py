@@ -9,6 +9,8 @@ lattice nodes of a dataset, for the learned and for the environment's reward).
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 
 from deep_irl.data import LatticeDataset
@@ -28,33 +30,71 @@ def reward_fn(model: RewardNet):
     return fn
 
 
+def speed_risk_reward(feature_names) -> Callable[[np.ndarray], np.ndarray]:
+    """The untuned two-term reward ``speed - risk`` on node features (S, F) (a baseline: it needs
+    no data)."""
+    names = list(feature_names)
+    k_speed, k_risk = names.index("speed"), names.index("risk")
+
+    def fn(features: np.ndarray) -> np.ndarray:
+        return features[:, k_speed] - features[:, k_risk]
+
+    return fn
+
+
+def baseline_policy(name: str, settings, style: str = "vi", seed: int = 0, feature_names=None):
+    """A baseline policy by name: expert (the style's driver model, or the VI expert for ``vi``),
+    idle, random, speed_risk."""
+    from deep_irl.envs.drivers import DRIVER_MODELS, DriverPolicy
+    from deep_irl.envs.driving import LatticePlanner, RandomPolicy, expert_policy, idle_policy
+    from deep_irl.envs.highway import DRIVER_FEATURE_NAMES, FEATURE_NAMES
+
+    if name == "expert":
+        return DriverPolicy(style) if style in DRIVER_MODELS else expert_policy(settings)
+    if name == "idle":
+        return idle_policy
+    if name == "random":
+        return RandomPolicy(seed)
+    if name == "speed_risk":
+        names = feature_names or (DRIVER_FEATURE_NAMES if settings.traffic else FEATURE_NAMES)
+        return LatticePlanner(speed_risk_reward(names), settings)
+    raise ValueError(f"unknown baseline {name!r}: expected expert, idle, random or speed_risk")
+
+
 def closed_loop(
     model: RewardNet,
     episodes: int = 50,
     seed: int = 1000,
     baselines: tuple[str, ...] = ("expert", "idle", "random"),
     progress=None,
+    settings=None,
+    style: str = "vi",
 ) -> dict:
     """Drive ``episodes`` seeded episodes with each policy; returns {policy: metrics} (crash rate,
-    mean return under the env's reward, mean speed, right-lane share, ...; deep_irl.envs.driving)."""
-    from deep_irl.envs.driving import LatticePlanner, RandomPolicy, evaluate, expert_policy, idle_policy
+    mean return under the env's reward, mean speed, right-lane share, lane changes per km, ...;
+    deep_irl.envs.driving.evaluate). ``settings``: the environment (None: the VI expert's);
+    ``style``: whose driver model the ``expert`` baseline is."""
+    from deep_irl.envs.driving import LatticePlanner, evaluate
+    from deep_irl.envs.highway import EXPERT_SETTINGS
 
-    policies = {"learned": LatticePlanner(reward_fn(model))}
-    makers = {"expert": expert_policy, "idle": lambda: idle_policy, "random": lambda: RandomPolicy(seed)}
+    settings = EXPERT_SETTINGS if settings is None else settings
+    policies = {"learned": LatticePlanner(reward_fn(model), settings)}
     for name in baselines:
-        policies[name] = makers[name]()
+        policies[name] = baseline_policy(name, settings, style, seed)
     out = {}
     for name, policy in policies.items():
-        res = evaluate(policy, episodes, seed=seed, progress=progress, label=name)
+        res = evaluate(policy, episodes, seed=seed, settings=settings, progress=progress, label=name)
         out[name] = {k: v for k, v in res.items() if not isinstance(v, list)}
     return out
 
 
-def record_learned_episode(model: RewardNet, seed: int = 1000) -> np.ndarray:
+def record_learned_episode(model: RewardNet, seed: int = 1000, settings=None) -> np.ndarray:
     """(T, H, W, 3) uint8 frames of one episode driven by the learned reward."""
     from deep_irl.envs.driving import LatticePlanner, record_episode
+    from deep_irl.envs.highway import EXPERT_SETTINGS
 
-    return record_episode(LatticePlanner(reward_fn(model)), seed=seed)
+    settings = EXPERT_SETTINGS if settings is None else settings
+    return record_episode(LatticePlanner(reward_fn(model), settings), seed=seed, settings=settings)
 
 
 def _spearman(x: np.ndarray, y: np.ndarray) -> float:

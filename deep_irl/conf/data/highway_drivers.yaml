@@ -1,0 +1,10 @@
+# Demonstrations of one driving style on highway-env's TTC lattice with the traffic features
+# (scripts/collect_drivers.py, docs/highway.md): highway-env's IDM / aggressive / defensive
+# driver models, or the lattice value-iteration expert (vi).
+defaults:
+  - highway
+  - _self_
+style: idm               # idm | aggressive | defensive | vi
+path: pkg://datasets/highway_${data.style}.npz
+densities: [0.6, 1.0]    # train on the decisions collected at these vehicles_density values only
+                         # (the files also hold 1.5, which experiment=highway_drivers never trains on)

@@ -1,0 +1,429 @@
+"""The driver-style results (docs/highway_results.md): lattice IRL from highway-env's own drivers,
+judged closed loop in traffic it was trained on (densities 0.6, 1.0) and never saw (1.5).
+
+For each style (idm, aggressive, defensive, vi) and training seed: ``deep-irl-train
+experiment=highway_drivers data.style=STYLE seed=S data.split_seed=S`` (densities 0.6 and 1.0
+only), and behaviour cloning (deep_irl.training.bc) on the same training split. Then every policy
+drives the same evaluation episodes (seeds 100000.., never collected) at each density:
+
+* learned: the lattice planner with the learned reward (one per training seed);
+* bc: the action classifier (one per training seed);
+* speed_risk: the planner with the untuned reward speed - risk; idle; random;
+* expert: the style's own driver model (or the VI expert), whose decisions on the way are the
+  expert's states for the action agreement of every other policy.
+
+Measures per cell: crash rate, mean speed, lane changes per km, time-headway distribution
+(Wasserstein-1 distance to the expert's, scipy), share of time per lane, action agreement on the
+expert's states. The learned rewards' ranking of the styles: Spearman's rho between a feature
+and the learned reward over the nodes of every expert's evaluation lattices.
+
+    python scripts/run_driver_benchmark.py                         # the full protocol (100 episodes a cell)
+    python scripts/run_driver_benchmark.py --episodes 5 5 10 --workers 2   # fewer episodes per density
+    python scripts/run_driver_benchmark.py --render                # the doc from <out>/highway_drivers.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+STYLES = ["idm", "aggressive", "defensive", "vi"]
+TRAIN_DENSITIES = [0.6, 1.0]
+KEYS = ("crash_rate", "mean_speed", "lane_changes_per_km", "mean_headway")
+
+
+def sh(args: list[str]) -> None:
+    res = subprocess.run(
+        [sys.executable, "-m", *args],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        env={**os.environ, "OMP_NUM_THREADS": "1"},
+    )
+    if res.returncode != 0:
+        raise RuntimeError(f"{' '.join(args)} failed:\n{res.stderr[-3000:]}")
+
+
+def run_dir(args, style: str, seed: int) -> Path:
+    return Path(args.runs_dir) / f"highway_drivers_{style}_s{seed}"
+
+
+def train_split(style: str, seed: int):
+    """The training part of a style's data, as deep-irl-train splits it (densities 0.6, 1.0)."""
+    from deep_irl.app.common import resolve_path, select_densities
+    from deep_irl.data import LatticeDataset
+
+    ds = LatticeDataset.load(resolve_path(f"pkg://datasets/highway_{style}.npz"))
+    return select_densities(ds, TRAIN_DENSITIES).split([0.6, 0.2, 0.2], seed=seed)[0]
+
+
+def make_policy(kind: str, style: str, seed: int, settings, runs_dir: str):
+    """A policy by kind (learned / bc / expert / speed_risk / idle / random)."""
+    from deep_irl.envs.demos import RecordingExpert
+    from deep_irl.envs.driving import LatticePlanner
+    from deep_irl.eval.driving import baseline_policy, reward_fn
+
+    if kind == "learned":
+        from deep_irl.app.common import load_trained
+        from deep_irl.envs.highway import DRIVER_FEATURE_NAMES
+
+        model, _ = load_trained(
+            Path(runs_dir) / f"highway_drivers_{style}_s{seed}",
+            len(DRIVER_FEATURE_NAMES),
+            feature_names=list(DRIVER_FEATURE_NAMES),
+        )
+        return LatticePlanner(reward_fn(model), settings), model
+    if kind == "bc":
+        from deep_irl.training.bc import train_classifier
+
+        return ClassifierPolicy(train_classifier(train_split(style, seed), seed=seed), settings), None
+    if kind == "expert":
+        return RecordingExpert(style, settings), None
+    return baseline_policy(kind, settings, style, seed), None
+
+
+class ClassifierPolicy:
+    """Behaviour cloning in closed loop: the classifier's most likely action at the lattice root."""
+
+    def __init__(self, model, settings) -> None:
+        from deep_irl.envs.driving import LatticePlanner
+
+        self.model, self.planner = model, LatticePlanner(None, settings)
+
+    def __call__(self, env) -> int:
+        from deep_irl.training.bc import classifier_inputs, predict_actions
+
+        lat = self.planner.lattice(env)
+        x, av = classifier_inputs(
+            lat.features[None], lat.next_state[None], lat.available[None], np.array([lat.root])
+        )
+        return int(predict_actions(self.model, x, av)[0])
+
+
+def drive_job(job: dict) -> dict:
+    """One (density, policy) cell: evaluate() metrics, plus the expert's lattices and actions."""
+    import torch
+
+    from deep_irl.envs.demos import EVAL_SEEDS_START, style_settings
+    from deep_irl.envs.driving import evaluate
+
+    torch.set_num_threads(1)
+    settings = style_settings(job["density"]).replace(max_steps=job["max_steps"])
+    policy, _ = make_policy(job["kind"], job["style"], job["seed"], settings, job["runs_dir"])
+    res = evaluate(policy, job["episodes"], seed=EVAL_SEEDS_START, settings=settings)
+    out = {k: v for k, v in res.items() if not isinstance(v, (list, dict)) or k in ("headways", "lane_share")}
+    out.update(job)
+    if job["kind"] == "expert":
+        out["expert_lattices"] = policy.lattices
+        out["expert_actions"] = policy.actions
+    print(
+        f"  density {job['density']} {job['kind']:10s} {job['style'] or '':10s} seed {job['seed']}: "
+        f"crash {res['crash_rate']:.2f} speed {res['mean_speed']:.1f} ({res['wall_s']:.0f} s)",
+        flush=True,
+    )
+    return out
+
+
+def agreement(kind: str, style: str, seed: int, lattices, actions, runs_dir: str) -> float:
+    """Share of the expert's decisions (its own states) on which the policy takes the same action."""
+    from deep_irl.envs.driving import plan_root
+    from deep_irl.eval.driving import reward_fn, speed_risk_reward
+    from deep_irl.training.bc import classifier_inputs, predict_actions, train_classifier
+
+    a = np.asarray(actions)
+    if kind == "expert":
+        return 1.0
+    if kind == "idle":
+        return float(np.mean(a == 1))
+    if kind == "random":
+        return float(
+            np.mean(
+                [
+                    lat.available[lat.root, act] / lat.available[lat.root].sum()
+                    for lat, act in zip(lattices, a, strict=True)
+                ]
+            )
+        )
+    if kind == "bc":
+        model = train_classifier(train_split(style, seed), seed=seed)
+        x, av = classifier_inputs(
+            np.stack([lat.features for lat in lattices]),
+            np.stack([lat.next_state for lat in lattices]),
+            np.stack([lat.available for lat in lattices]),
+            np.array([lat.root for lat in lattices]),
+        )
+        return float(np.mean(predict_actions(model, x, av) == a))
+    if kind == "learned":
+        from deep_irl.app.common import load_trained
+        from deep_irl.envs.highway import DRIVER_FEATURE_NAMES
+
+        model, _ = load_trained(
+            Path(runs_dir) / f"highway_drivers_{style}_s{seed}",
+            len(DRIVER_FEATURE_NAMES),
+            feature_names=list(DRIVER_FEATURE_NAMES),
+        )
+        fn = reward_fn(model)
+    else:
+        fn = speed_risk_reward(lattices[0].feature_names)
+    pred = [plan_root(lat, np.asarray(fn(lat.features), dtype=np.float64)).action for lat in lattices]
+    return float(np.mean(np.asarray(pred) == a))
+
+
+def main(argv: list[str] | None = None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--styles", nargs="*", default=STYLES)
+    ap.add_argument("--seeds", nargs="*", type=int, default=[0, 1, 2])
+    ap.add_argument("--densities", nargs="*", type=float, default=[0.6, 1.0, 1.5])
+    ap.add_argument("--episodes", nargs="*", type=int, default=[100], help="per density (one value: all)")
+    ap.add_argument("--workers", type=int, default=1)
+    ap.add_argument("--max-steps", type=int, default=None, help="cap on decisions per episode (quick looks)")
+    ap.add_argument("--train", nargs="*", default=[], help="extra deep-irl-train overrides (quick looks)")
+    ap.add_argument("--out", default=str(ROOT / "docs"))
+    ap.add_argument("--runs-dir", default=str(ROOT / "outputs" / "benchmarks"))
+    ap.add_argument(
+        "--render", action="store_true", help="only rebuild the doc from <out>/highway_drivers.json"
+    )
+    args = ap.parse_args(argv)
+    out = Path(args.out)
+    if args.render:
+        (out / "highway_results.md").write_text(
+            render(json.loads((out / "highway_drivers.json").read_text()))
+        )
+        return
+    eps = dict(
+        zip(
+            args.densities,
+            args.episodes * len(args.densities) if len(args.episodes) == 1 else args.episodes,
+            strict=True,
+        )
+    )
+    t0 = time.perf_counter()
+    for style in args.styles:
+        for seed in args.seeds:
+            rd = run_dir(args, style, seed)
+            if not (rd / "metrics.json").exists():
+                sh(
+                    [
+                        "deep_irl.app.train",
+                        "experiment=highway_drivers",
+                        f"data.style={style}",
+                        f"seed={seed}",
+                        f"data.split_seed={seed}",
+                        f"hydra.run.dir={rd}",
+                        "trainer.threads=1",
+                        *args.train,
+                    ]
+                )
+            print(f"trained {style} seed {seed} ({time.perf_counter() - t0:.0f} s)", flush=True)
+    jobs = []
+    for d in args.densities:
+        base = {"density": d, "episodes": eps[d], "runs_dir": args.runs_dir, "max_steps": args.max_steps}
+        for style in args.styles:
+            jobs.append({**base, "kind": "expert", "style": style, "seed": 0})
+        for kind in ("speed_risk", "idle", "random"):
+            jobs.append({**base, "kind": kind, "style": None, "seed": 0})
+        for style in args.styles:
+            for seed in args.seeds:
+                jobs += [{**base, "kind": k, "style": style, "seed": seed} for k in ("learned", "bc")]
+    if args.workers > 1:
+        with ProcessPoolExecutor(args.workers) as pool:
+            results = list(pool.map(drive_job, jobs))
+    else:
+        results = [drive_job(j) for j in jobs]
+    experts = {(r["style"], r["density"]): r for r in results if r["kind"] == "expert"}
+    from scipy.stats import wasserstein_distance
+
+    rows = []
+    for r in results:
+        styles = [r["style"]] if r["style"] else args.styles  # shared baselines are compared to every expert
+        for style in styles:
+            e = experts[(style, r["density"])]
+            row = {k: v for k, v in r.items() if k not in ("expert_lattices", "expert_actions", "headways")}
+            row["style"], row["shared"] = style, r["style"] is None
+            h = np.asarray(r["headways"])
+            row["headway_w1"] = (
+                float(wasserstein_distance(h, e["headways"]))
+                if len(h) and len(e["headways"])
+                else float("nan")
+            )
+            row["agreement"] = agreement(
+                r["kind"], style, r["seed"], e["expert_lattices"], e["expert_actions"], args.runs_dir
+            )
+            rows.append(row)
+    ranking = style_ranking(args, [lat for e in experts.values() for lat in e["expert_lattices"]])
+    doc = {
+        "args": vars(args),
+        "episodes": {str(k): v for k, v in eps.items()},
+        "rows": rows,
+        "ranking": ranking,
+        "wall_s": time.perf_counter() - t0,
+    }
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "highway_drivers.json").write_text(json.dumps(doc, indent=1))
+    (out / "highway_results.md").write_text(render(doc))
+    print(render(doc))
+
+
+def style_ranking(args, lattices) -> dict:
+    """Spearman's rho between each feature and each style's learned reward over the real nodes
+    of the expert lattices (all styles and densities), per training seed."""
+    from scipy.stats import spearmanr
+
+    from deep_irl.app.common import load_trained
+    from deep_irl.envs.highway import DRIVER_FEATURE_NAMES
+
+    feats = np.concatenate([lat.features[: lat.n_real] for lat in lattices])
+    names = list(DRIVER_FEATURE_NAMES)
+    out: dict = {}
+    for style in args.styles:
+        for seed in args.seeds:
+            model, _ = load_trained(run_dir(args, style, seed), len(names), feature_names=names)
+            r = model.predict(feats.T[None].astype(np.float32))[0]
+            for f in ("speed", "headway", "closing_speed", "lane_change", "risk", "rear_gap"):
+                rho = float(spearmanr(feats[:, names.index(f)], r).statistic)
+                out.setdefault(style, {}).setdefault(f, []).append(rho)
+    return out
+
+
+def _ms(xs, fmt="{:.2f}") -> str:
+    v = np.asarray([x for x in xs if x is not None], dtype=float)
+    if len(v) == 0:
+        return "-"
+    return f"{fmt.format(v.mean())} ± {fmt.format(v.std())}" if len(v) > 1 else fmt.format(v.mean())
+
+
+POLICIES = [
+    ("learned", "learned reward (IRL)"),
+    ("bc", "behaviour cloning"),
+    ("speed_risk", "speed - risk"),
+    ("idle", "IDLE"),
+    ("random", "random"),
+    ("expert", "expert (driver model)"),
+]
+
+
+def cell(rows, style, density, kind):
+    return [r for r in rows if r["style"] == style and r["density"] == density and r["kind"] == kind]
+
+
+def render(doc: dict) -> str:
+    a, rows = doc["args"], doc["rows"]
+    eps = doc["episodes"]
+    cmd = "python scripts/run_driver_benchmark.py"
+    if a["episodes"] != [100]:
+        cmd += " --episodes " + " ".join(map(str, a["episodes"]))
+    if a["workers"] > 1:
+        cmd += f" --workers {a['workers']}"
+    lines = [
+        "# Highway: rewards learned from highway-env's own drivers, in traffic never seen",
+        "",
+        f"Made by `{cmd}` ({doc['wall_s'] / 60:.0f} min on this machine); the data by "
+        "`python scripts/collect_drivers.py` (docs/highway.md). Styles: highway-env's `IDMVehicle`, "
+        "`AggressiveVehicle`, `DefensiveVehicle` driving the ego, and the lattice VI expert (`vi`). "
+        "Trained on densities 0.6 and 1.0 (`experiment=highway_drivers`), "
+        f"{len(a['seeds'])} training seeds (each its own split by episode); "
+        "evaluated closed loop on highway-fast-v0 (simulation_frequency 15) at each density on the "
+        "evaluation seeds 100000.. (never collected), "
+        + ", ".join(f"{v} episodes at density {k}" for k, v in eps.items())
+        + ". Learned and BC: mean ± std over training seeds; the other policies are driven once on the same episodes.",
+        "",
+        "Columns: crash rate; mean forward speed (m/s); lane changes per km (changes of the ego's lane id);"
+        " W1 headway: Wasserstein-1 distance (s) between the policy's time-headway distribution and the"
+        " expert's (headway to the leader in the ego's lane after every step, where one is within 100 m);"
+        " lane share: share of steps in lanes 0/1/2 (0 left-most); agreement: share of the expert's own"
+        " decisions (its states on these episodes) on which the policy picks the same meta-action.",
+        "",
+    ]
+    for style in a["styles"]:
+        for d in a["densities"]:
+            lines += [
+                f"## {style}, density {d}" + (" (never trained on)" if d not in TRAIN_DENSITIES else ""),
+                "",
+                "| policy | crash rate | mean speed | lane changes / km | W1 headway (s) | mean headway (s) | lane share 0/1/2 | agreement |",
+                "|---|---|---|---|---|---|---|---|",
+            ]
+            for kind, label in POLICIES:
+                c = cell(rows, style, d, kind)
+                if not c:
+                    continue
+                share = np.mean([r["lane_share"] for r in c], axis=0)
+                lines.append(
+                    f"| {label} | {_ms([r['crash_rate'] for r in c])} | {_ms([r['mean_speed'] for r in c], '{:.1f}')} | "
+                    f"{_ms([r['lane_changes_per_km'] for r in c])} | {_ms([r['headway_w1'] for r in c])} | "
+                    f"{_ms([r['mean_headway'] for r in c])} | {'/'.join(f'{x:.2f}' for x in share)} | "
+                    f"{_ms([r['agreement'] for r in c])} |"
+                )
+            lines.append("")
+    lines += targets(doc)
+    lines += ranking_lines(doc)
+    return "\n".join(lines) + "\n"
+
+
+def targets(doc: dict) -> list[str]:
+    a, rows = doc["args"], doc["rows"]
+    d = max(a["densities"])
+    lines = [
+        f"## Targets at density {d} (never trained on)",
+        "",
+        "| style | crash: learned ≤ expert + 0.05 | W1 headway: learned < BC and < speed-risk | lane changes/km closer to expert than BC and speed-risk | agreement ≥ 0.85 |",
+        "|---|---|---|---|---|",
+    ]
+    for style in a["styles"]:
+        m = {k: cell(rows, style, d, k) for k, _ in POLICIES}
+        if not all(m[k] for k in ("learned", "bc", "speed_risk", "expert")):
+            continue
+        mean = lambda k, f, m=m: float(np.mean([r[f] for r in m[k]]))  # noqa: E731
+        crash = (mean("learned", "crash_rate"), mean("expert", "crash_rate"))
+        w = (mean("learned", "headway_w1"), mean("bc", "headway_w1"), mean("speed_risk", "headway_w1"))
+        lc_e = mean("expert", "lane_changes_per_km")
+        lc = tuple(abs(mean(k, "lane_changes_per_km") - lc_e) for k in ("learned", "bc", "speed_risk"))
+        ag = mean("learned", "agreement")
+        ok = lambda b: "met" if b else "**missed**"  # noqa: E731
+        lines.append(
+            f"| {style} | {ok(crash[0] <= crash[1] + 0.05)}: {crash[0]:.2f} vs {crash[1]:.2f} | "
+            f"{ok(w[0] < w[1] and w[0] < w[2])}: {w[0]:.2f} vs {w[1]:.2f} / {w[2]:.2f} | "
+            f"{ok(lc[0] < lc[1] and lc[0] < lc[2])}: abs. diff. {lc[0]:.2f} vs {lc[1]:.2f} / {lc[2]:.2f} (expert {lc_e:.2f}) | "
+            f"{ok(ag >= 0.85)}: {ag:.2f} |"
+        )
+    return lines + [""]
+
+
+def ranking_lines(doc: dict) -> list[str]:
+    rk = doc["ranking"]
+    feats = ["speed", "headway", "closing_speed", "lane_change", "risk", "rear_gap"]
+    lines = [
+        "## Do the learned rewards rank the styles?",
+        "",
+        "Spearman's rho between a feature and the learned reward over the real nodes of every "
+        "expert's evaluation lattices (all styles and densities pooled, the same nodes for every "
+        "reward); mean ± std over training seeds. Read: a reward that weights speed higher has a "
+        "larger rho(speed); one that wants shorter headways a smaller rho(headway).",
+        "",
+        "| style | " + " | ".join(feats) + " |",
+        "|---|" + "---|" * len(feats),
+    ]
+    for style, r in rk.items():
+        lines.append(f"| {style} | " + " | ".join(_ms(r[f]) for f in feats) + " |")
+    if "aggressive" in rk and "defensive" in rk:
+        sa, sd = np.mean(rk["aggressive"]["speed"]), np.mean(rk["defensive"]["speed"])
+        ha, hd = np.mean(rk["aggressive"]["headway"]), np.mean(rk["defensive"]["headway"])
+        lines += [
+            "",
+            f"Aggressive vs defensive: rho(speed) {sa:.2f} vs {sd:.2f} "
+            f"({'higher: as expected' if sa > sd else 'not higher: missed'}); rho(headway) {ha:.2f} vs {hd:.2f} "
+            f"({'lower: as expected' if ha < hd else 'not lower: missed'}).",
+        ]
+    return lines + [""]
+
+
+if __name__ == "__main__":
+    main()
