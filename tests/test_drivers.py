@@ -184,3 +184,16 @@ def test_tiny_train_and_drive_end_to_end(tmp_path, capsys):
     } <= set(metrics)
     out = capsys.readouterr().out
     assert "written to" in out
+
+
+def test_behaviour_cloning_picks_available_actions_and_fits_the_data():
+    from deep_irl.app.common import resolve_path
+    from deep_irl.data import load_dataset
+    from deep_irl.training.bc import dataset_inputs, predict_actions, train_classifier
+
+    ds = load_dataset(resolve_path("pkg://datasets/highway_idm.npz")).subset(range(200))
+    model = train_classifier(ds, seed=0, steps=60)
+    x, av, y = dataset_inputs(ds)
+    pred = predict_actions(model, x, av)
+    assert av[np.arange(len(pred)), pred].all()
+    assert np.mean(pred == y) >= np.mean(y == IDLE) - 1e-9  # at least the majority class
