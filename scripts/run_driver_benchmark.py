@@ -25,6 +25,7 @@ and the learned reward over the nodes of every expert's evaluation lattices.
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import os
 import subprocess
@@ -66,6 +67,15 @@ def train_split(style: str, seed: int):
     return select_densities(ds, TRAIN_DENSITIES).split([0.6, 0.2, 0.2], seed=seed)[0]
 
 
+@functools.cache
+def bc_model(style: str, seed: int):
+    """Behaviour cloning on the training split of (style, seed) (deterministic, so refitting in a
+    worker gives the same classifier)."""
+    from deep_irl.training.bc import train_classifier
+
+    return train_classifier(train_split(style, seed), seed=seed)
+
+
 def make_policy(kind: str, style: str, seed: int, settings, runs_dir: str):
     """A policy by kind (learned / bc / expert / speed_risk / idle / random)."""
     from deep_irl.envs.demos import RecordingExpert
@@ -83,9 +93,7 @@ def make_policy(kind: str, style: str, seed: int, settings, runs_dir: str):
         )
         return LatticePlanner(reward_fn(model), settings), model
     if kind == "bc":
-        from deep_irl.training.bc import train_classifier
-
-        return ClassifierPolicy(train_classifier(train_split(style, seed), seed=seed), settings), None
+        return ClassifierPolicy(bc_model(style, seed), settings), None
     if kind == "expert":
         return RecordingExpert(style, settings), None
     return baseline_policy(kind, settings, style, seed), None
@@ -109,8 +117,30 @@ class ClassifierPolicy:
         return int(predict_actions(self.model, x, av)[0])
 
 
+def cell_path(job: dict) -> Path:
+    """Where a driven cell is cached (a rerun with the same settings reads it instead of driving)."""
+    style = job["style"] or "shared"
+    key = f"d{job['density']}_{job['kind']}_{style}_s{job['seed']}_n{job['episodes']}_m{job['max_steps']}"
+    return Path(job["runs_dir"]) / "cells" / f"{key}.pkl"
+
+
 def drive_job(job: dict) -> dict:
-    """One (density, policy) cell: evaluate() metrics, plus the expert's lattices and actions."""
+    """One (density, policy) cell: evaluate() metrics, plus the expert's lattices and actions
+    (cached under <runs-dir>/cells)."""
+    import pickle
+
+    path = cell_path(job)
+    if path.exists():
+        return pickle.loads(path.read_bytes())
+    out = _drive(job)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(".tmp")
+    tmp.write_bytes(pickle.dumps(out))
+    tmp.replace(path)
+    return out
+
+
+def _drive(job: dict) -> dict:
     import torch
 
     from deep_irl.envs.demos import EVAL_SEEDS_START, style_settings
@@ -137,7 +167,7 @@ def agreement(kind: str, style: str, seed: int, lattices, actions, runs_dir: str
     """Share of the expert's decisions (its own states) on which the policy takes the same action."""
     from deep_irl.envs.driving import plan_root
     from deep_irl.eval.driving import reward_fn, speed_risk_reward
-    from deep_irl.training.bc import classifier_inputs, predict_actions, train_classifier
+    from deep_irl.training.bc import classifier_inputs, predict_actions
 
     a = np.asarray(actions)
     if kind == "expert":
@@ -154,7 +184,7 @@ def agreement(kind: str, style: str, seed: int, lattices, actions, runs_dir: str
             )
         )
     if kind == "bc":
-        model = train_classifier(train_split(style, seed), seed=seed)
+        model = bc_model(style, seed)
         x, av = classifier_inputs(
             np.stack([lat.features for lat in lattices]),
             np.stack([lat.next_state for lat in lattices]),
@@ -186,7 +216,8 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--episodes", nargs="*", type=int, default=[100], help="per density (one value: all)")
     ap.add_argument("--workers", type=int, default=1)
     ap.add_argument("--max-steps", type=int, default=None, help="cap on decisions per episode (quick looks)")
-    ap.add_argument("--train", nargs="*", default=[], help="extra deep-irl-train overrides (quick looks)")
+    ap.add_argument("--train", nargs="*", default=[], help="extra deep-irl-train overrides")
+    ap.add_argument("--cached-only", action="store_true", help="build the doc from the cells driven so far")
     ap.add_argument("--out", default=str(ROOT / "docs"))
     ap.add_argument("--runs-dir", default=str(ROOT / "outputs" / "benchmarks"))
     ap.add_argument(
@@ -210,7 +241,7 @@ def main(argv: list[str] | None = None) -> None:
     for style in args.styles:
         for seed in args.seeds:
             rd = run_dir(args, style, seed)
-            if not (rd / "metrics.json").exists():
+            if not (rd / "metrics.json").exists() and not args.cached_only:
                 sh(
                     [
                         "deep_irl.app.train",
@@ -225,7 +256,7 @@ def main(argv: list[str] | None = None) -> None:
                 )
             print(f"trained {style} seed {seed} ({time.perf_counter() - t0:.0f} s)", flush=True)
     jobs = []
-    for d in args.densities:
+    for d in sorted(args.densities, reverse=True):  # the never-trained density first
         base = {"density": d, "episodes": eps[d], "runs_dir": args.runs_dir, "max_steps": args.max_steps}
         for style in args.styles:
             jobs.append({**base, "kind": "expert", "style": style, "seed": 0})
@@ -234,7 +265,12 @@ def main(argv: list[str] | None = None) -> None:
         for style in args.styles:
             for seed in args.seeds:
                 jobs += [{**base, "kind": k, "style": style, "seed": seed} for k in ("learned", "bc")]
-    if args.workers > 1:
+    if args.cached_only:
+        import pickle
+
+        results = [pickle.loads(cell_path(j).read_bytes()) for j in jobs if cell_path(j).exists()]
+        print(f"{len(results)} of {len(jobs)} cells cached; the others are left out", flush=True)
+    elif args.workers > 1:
         with ProcessPoolExecutor(args.workers) as pool:
             results = list(pool.map(drive_job, jobs))
     else:
@@ -246,6 +282,8 @@ def main(argv: list[str] | None = None) -> None:
     for r in results:
         styles = [r["style"]] if r["style"] else args.styles  # shared baselines are compared to every expert
         for style in styles:
+            if (style, r["density"]) not in experts:
+                continue
             e = experts[(style, r["density"])]
             row = {k: v for k, v in r.items() if k not in ("expert_lattices", "expert_actions", "headways")}
             row["style"], row["shared"] = style, r["style"] is None
@@ -286,6 +324,8 @@ def style_ranking(args, lattices) -> dict:
     out: dict = {}
     for style in args.styles:
         for seed in args.seeds:
+            if not (run_dir(args, style, seed) / "metrics.json").exists():
+                continue
             model, _ = load_trained(run_dir(args, style, seed), len(names), feature_names=names)
             r = model.predict(feats.T[None].astype(np.float32))[0]
             for f in ("speed", "headway", "closing_speed", "lane_change", "risk", "rear_gap"):
@@ -323,6 +363,8 @@ def render(doc: dict) -> str:
         cmd += " --episodes " + " ".join(map(str, a["episodes"]))
     if a["workers"] > 1:
         cmd += f" --workers {a['workers']}"
+    if a.get("train"):
+        cmd += " --train " + " ".join(a["train"])
     lines = [
         "# Highway: rewards learned from highway-env's own drivers, in traffic never seen",
         "",
@@ -345,6 +387,8 @@ def render(doc: dict) -> str:
     ]
     for style in a["styles"]:
         for d in a["densities"]:
+            if not any(r["style"] == style and r["density"] == d for r in rows):
+                continue
             lines += [
                 f"## {style}, density {d}" + (" (never trained on)" if d not in TRAIN_DENSITIES else ""),
                 "",
@@ -365,6 +409,9 @@ def render(doc: dict) -> str:
             lines.append("")
     lines += targets(doc)
     lines += ranking_lines(doc)
+    notes = ROOT / "docs" / "highway_results_notes.md"
+    if notes.exists():  # the reading of the numbers, written after a run (kept across --render)
+        lines += [notes.read_text().rstrip(), ""]
     return "\n".join(lines) + "\n"
 
 

@@ -1,4 +1,4 @@
-"""The highway lattice results table (docs/highway_results.md): lattice IRL over seeds, judged by
+"""The highway lattice results table (docs/highway_lattice_results.md): lattice IRL over seeds, judged by
 driving.
 
 For each seed: ``deep-irl-train experiment=highway_lattice seed=S data.split_seed=S`` (the split
@@ -45,12 +45,12 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--out", default=str(ROOT / "docs"))
     ap.add_argument("--runs-dir", default=str(ROOT / "outputs" / "benchmarks"))
     ap.add_argument(
-        "--render", action="store_true", help="only rebuild the table from <out>/highway_results.json"
+        "--render", action="store_true", help="only rebuild the table from <out>/highway_lattice_results.json"
     )
     args = ap.parse_args(argv)
     if args.render:
-        rows = json.loads((Path(args.out) / "highway_results.json").read_text())
-        (Path(args.out) / "highway_results.md").write_text(table(rows, args))
+        rows = json.loads((Path(args.out) / "highway_lattice_results.json").read_text())
+        (Path(args.out) / "highway_lattice_results.md").write_text(table(rows, args))
         return
     per_seed = []
     for i, seed in enumerate(args.seeds):
@@ -89,8 +89,8 @@ def main(argv: list[str] | None = None) -> None:
     md = table(per_seed, args)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    (out / "highway_results.md").write_text(md)
-    (out / "highway_results.json").write_text(json.dumps(per_seed, indent=2))
+    (out / "highway_lattice_results.md").write_text(md)
+    (out / "highway_lattice_results.json").write_text(json.dumps(per_seed, indent=2))
     print(md)
 
 
