@@ -41,7 +41,7 @@ FLOW_SCALE = 10.0
 """m/s: a speed 10 m/s above the lane's flow reads as 1, 10 m/s below as 0."""
 
 
-def _lane_neighbours(
+def lane_neighbours(
     env: Any, lane_index: tuple
 ) -> tuple[float | None, float, float | None, float, float | None]:
     """(gap to leader, its speed, gap to follower, its speed, mean speed in range) in one lane."""
@@ -84,7 +84,7 @@ def traffic_features(env: Any, shape: tuple[int, int, int], speeds: np.ndarray, 
     t = (np.arange(T) * dt)[None, None, :]  # (1, 1, T)
     out = np.zeros((5, V, L, T))
     for i in range(min(L, len(lanes))):
-        lead, lead_v, rear, rear_v, flow = _lane_neighbours(env, (road_from, road_to, i))
+        lead, lead_v, rear, rear_v, flow = lane_neighbours(env, (road_from, road_to, i))
         if lead is None:
             out[0, :, i] = 1.0
         else:
@@ -109,7 +109,7 @@ def leader_headway(env: Any) -> float:
     """s: the ego's time headway to the leader in its own lane now (gap / forward speed); nan
     without a leader within ``RANGE_M`` (what the evaluation's headway distribution collects)."""
     ego = env.unwrapped.vehicle
-    lead = _lane_neighbours(env, ego.lane_index)[0]
+    lead = lane_neighbours(env, ego.lane_index)[0]
     speed = float(ego.speed * np.cos(ego.heading))
     if lead is None or speed <= 0.1:
         return float("nan")
