@@ -368,7 +368,8 @@ def render(doc: dict) -> str:
     lines = [
         "# Highway: rewards learned from highway-env's own drivers, in traffic never seen",
         "",
-        f"Made by `{cmd}` ({doc['wall_s'] / 60:.0f} min on this machine); the data by "
+        f"Made by `{cmd}` (its last invocation {doc['wall_s'] / 60:.0f} min on 2 shared cores; cells driven by "
+        "earlier invocations with the same settings are reused from `<runs-dir>/cells`); the data by "
         "`python scripts/collect_drivers.py` (docs/highway.md). Styles: highway-env's `IDMVehicle`, "
         "`AggressiveVehicle`, `DefensiveVehicle` driving the ego, and the lattice VI expert (`vi`). "
         "Trained on densities 0.6 and 1.0 (`experiment=highway_drivers`), "
