@@ -84,7 +84,7 @@ def run(args) -> dict:
 
         def forward(compile_=compile_):
             plan = soft_value_iteration(mdp, reward, horizon=T, compile=compile_)
-            return expected_visitation(mdp, plan, start)
+            return expected_visitation(plan, start)
 
         def fwd_grad(compile_=compile_):
             r = reward.clone().requires_grad_(True)

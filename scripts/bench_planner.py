@@ -121,7 +121,7 @@ def run_case(case: dict) -> dict:
     def forward():
         with torch.no_grad():
             plan = soft_value_iteration(mdp, reward, **kw)
-            return plan, expected_visitation(mdp, plan, start)
+            return plan, expected_visitation(plan, start)
 
     def forward_grad():
         r = reward.clone().requires_grad_(True)
@@ -153,10 +153,9 @@ def run_case(case: dict) -> dict:
         ft.append(time.perf_counter() - t0)
     method, iterations, mass = plan.method, plan.iterations, float(D[0].sum())
     fallback = ""
-    if "fallback" in plan.extras:
-        failed, sub = plan.extras["fallback"]
-        kind = "float64 partition" if sub.method == "partition" else "log space"
-        fallback = f" ({failed.numel()}/{batch} maps out of float32 range: {kind})"
+    fb = getattr(plan, "fallback", None)
+    if fb is not None:
+        fallback = f" ({fb.maps.numel()}/{batch} maps out of float32 range: {fb.method})"
     d0 = D[0].double().numpy().reshape(-1)
     plan = D = None
     for _ in range(reps):

@@ -98,7 +98,7 @@ def train(iterations: int = 3000, lr: float = 0.05, dtype: torch.dtype = torch.f
         opt.step()
     with torch.no_grad():
         plan = soft_value_iteration(mdp, theta, horizon=horizon, gamma=GAMMA)
-        model = expected_visitation(mdp, plan, starts)
+        model = expected_visitation(plan, starts)
     return {
         "theta": theta.detach()[0].numpy(),
         "expert_visitation": expert[0].numpy(),

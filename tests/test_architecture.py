@@ -53,7 +53,10 @@ def imports() -> dict[str, set[str]]:
                         package.split(".")[: len(package.split(".")) - node.level + 1]
                         + ([base] if base else [])
                     )
-                targets = [base] + [f"{base}.{a.name}" for a in node.names]
+                # `from pkg import mod` imports the module mod (not the package's other
+                # re-exports); `from mod import name` imports mod.
+                subs = [f"{base}.{a.name}" for a in node.names if f"{base}.{a.name}" in mods]
+                targets = subs + ([base] if len(subs) < len(node.names) else [])
             for t in targets:
                 if t.startswith("deep_irl"):
                     while t not in mods and "." in t:  # `from pkg import name` names no module
@@ -82,6 +85,41 @@ def test_no_module_imports_a_layer_above_it():
             if lm is not None and ld > lm:
                 bad.append(f"{m} ({LAYERS[lm]}) imports {d} ({LAYERS[ld]})")
     assert not bad, "\n".join(sorted(bad))
+
+
+def find_cycle(graph: dict[str, set[str]]) -> list[str] | None:
+    """A cycle as [m0, m1, ..., m0] if the graph has one (depth-first search), else None."""
+    state: dict[str, int] = {}  # 1 on the stack, 2 done
+    stack: list[str] = []
+
+    def visit(m: str) -> list[str] | None:
+        state[m] = 1
+        stack.append(m)
+        for d in sorted(graph.get(m, ())):
+            if state.get(d) == 1:
+                return stack[stack.index(d) :] + [d]
+            if d not in state:
+                found = visit(d)
+                if found:
+                    return found
+        stack.pop()
+        state[m] = 2
+        return None
+
+    for m in sorted(graph):
+        if m not in state:
+            found = visit(m)
+            if found:
+                return found
+    return None
+
+
+def test_no_import_cycles_in_the_package():
+    """No module reaches itself through imports (function-local imports count), anywhere in
+    deep_irl. A package's ``__init__`` re-exports its modules; a module that imports a name
+    from its own package's root instead of from the defining module closes a circle."""
+    cycle = find_cycle(imports())
+    assert cycle is None, "import cycle: " + " -> ".join(cycle)
 
 
 def test_only_the_app_layer_knows_hydra():

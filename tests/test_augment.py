@@ -111,8 +111,8 @@ def test_transformed_demonstrations_are_valid_and_planning_commutes(connectivity
             r[i, :H, :W] = -torch.from_numpy(np.abs(f[0].astype(np.float64)))
         kw = {"horizon": b.horizon, "gamma": 1.0, **({"reach_goal": True} if goals else {})}
         kw0 = {"horizon": b0.horizon, "gamma": 1.0, **({"reach_goal": True} if goals else {})}
-        D = expected_visitation(b.mdp, soft_value_iteration(b.mdp, r, method="log", **kw), b.starts)
-        D0 = expected_visitation(b0.mdp, soft_value_iteration(b0.mdp, r0, method="log", **kw0), b0.starts)
+        D = expected_visitation(soft_value_iteration(b.mdp, r, method="log", **kw), b.starts)
+        D0 = expected_visitation(soft_value_iteration(b0.mdp, r0, method="log", **kw0), b0.starts)
         for i, f in enumerate(ds.features):
             H, W = f.shape[1:]
             Hs, Ws = s.shape((H, W))

@@ -60,7 +60,7 @@ def test_autograd_of_log_likelihood_equals_expert_minus_expected_visitation(
     (grad,) = torch.autograd.grad(ll, R)
     with torch.no_grad():
         plan = soft_value_iteration(mdp, R, horizon=T)
-        D = expected_visitation(mdp, plan, demos.starts(mdp, T))
+        D = expected_visitation(plan, demos.starts(mdp, T))
     D_E = demos.visitation(mdp, dtype=torch.float64)
     assert torch.allclose(grad, (D_E - D) * mdp.state_mask, atol=1e-10)
 
@@ -85,7 +85,7 @@ def test_maxent_loss_gradient_is_exactly_expected_minus_expert(sa, horizon, meth
     loss.backward()
     with torch.no_grad():
         plan = soft_value_iteration(mdp, R, horizon=horizon, gamma=gamma, tol=1e-13)
-        D = expected_visitation(mdp, plan, starts, per_action=sa, tol=1e-15)
+        D = expected_visitation(plan, starts, per_action=sa, tol=1e-15)
     mask = mdp.state_mask.unsqueeze(1) if sa else mdp.state_mask
     assert torch.allclose(R.grad, (D - expert) * mask, atol=1e-10)
     assert torch.allclose(details["visitation"], D, atol=1e-10)

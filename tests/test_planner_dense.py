@@ -50,8 +50,8 @@ def _compare(mdp, dense, reward_np, horizon, gamma, start_np, method, start_by_t
         )
     else:
         starts = torch.from_numpy(start_np).view(B, *mdp.state_shape)
-    D = expected_visitation(mdp, plan, starts, tol=1e-15)
-    Dsa = expected_visitation(mdp, plan, starts, per_action=True, tol=1e-15)
+    D = expected_visitation(plan, starts, tol=1e-15)
+    Dsa = expected_visitation(plan, starts, per_action=True, tol=1e-15)
     Dd, Dsad = dense_visitation(
         dense, LP, start_np, horizon, 1.0 if gamma is None else gamma, tol=1e-16, start_by_time=start_by_time
     )

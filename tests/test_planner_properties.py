@@ -44,7 +44,7 @@ def test_occupancy_identity_J_equals_normalised_occupancy_sum(seed, gamma, slip,
     R = torch.from_numpy(rng.normal(size=(1, A, 4, 4) if sa else (1, 4, 4)))
     plan = soft_value_iteration(mdp, R, gamma=gamma, tol=1e-13)
     start = _start(rng, mdp)
-    d = (1 - gamma) * expected_visitation(mdp, plan, start, per_action=True, tol=1e-15)
+    d = (1 - gamma) * expected_visitation(plan, start, per_action=True, tol=1e-15)
     R_sa = R if sa else R.unsqueeze(1).expand(1, A, 4, 4)
     J_occ = float((d * R_sa).sum()) / (1 - gamma)
     # Policy evaluation: V = r_pi + gamma P_pi V, with P from the dense reference.
@@ -102,12 +102,12 @@ def test_batched_equals_per_map_and_padding_changes_nothing(seed, connectivity, 
     R = pad_maps(rewards, value=float("nan"))
     starts = pad_maps([m.double() / m.sum() for m in maps], value=0.0)
     plan = soft_value_iteration(batch, R, horizon=5)
-    D = expected_visitation(batch, plan, starts)
+    D = expected_visitation(plan, starts)
     assert torch.isfinite(plan.values).all() and torch.isfinite(D).all()
     for b, (m, g, r) in enumerate(zip(maps, goal_maps, rewards, strict=False)):
         single = GridMDP(m, connectivity, goals=g)
         p1 = soft_value_iteration(single, r.unsqueeze(0), horizon=5)
-        d1 = expected_visitation(single, p1, (m.double() / m.sum()).unsqueeze(0))
+        d1 = expected_visitation(p1, (m.double() / m.sum()).unsqueeze(0))
         h, w = m.shape
         assert torch.allclose(plan.values[:, b, :h, :w], p1.values[:, 0], atol=1e-12)
         assert torch.allclose(D[b, :h, :w], d1[0], atol=1e-12)
@@ -126,7 +126,7 @@ def test_no_overflow_for_large_rewards(scale):
     for dtype in (torch.float32, torch.float64):
         for kw in ({"horizon": 12}, {"gamma": 0.999, "tol": 1e-3 if dtype == torch.float32 else 1e-6}):
             plan = soft_value_iteration(mdp, R.to(dtype), **kw)
-            D = expected_visitation(mdp, plan, start.to(dtype), tol=1e-6)
+            D = expected_visitation(plan, start.to(dtype), tol=1e-6)
             assert torch.isfinite(plan.values).all(), kw
             assert torch.isfinite(D).all(), kw
             assert torch.isfinite(plan.log_policy(0 if "horizon" in kw else None)).any()
@@ -142,8 +142,8 @@ def test_float32_agrees_with_float64():
         p64 = soft_value_iteration(mdp, R, horizon=20, method=method)
         p32 = soft_value_iteration(mdp, R.float(), horizon=20, method=method)
         assert torch.allclose(p32.values.double(), p64.values, atol=1e-4, rtol=1e-5)
-        d64 = expected_visitation(mdp, p64, start)
-        d32 = expected_visitation(mdp, p32, start.float())
+        d64 = expected_visitation(p64, start)
+        d32 = expected_visitation(p32, start.float())
         assert torch.allclose(d32.double(), d64, atol=1e-5)
 
 
@@ -176,7 +176,7 @@ def test_partition_falls_back_when_float32_range_is_exceeded():
     assert auto.method == "log"
     assert torch.isfinite(auto.values).all()
     assert torch.equal(auto.values, log.values)
-    D = expected_visitation(mdp, auto, start)
+    D = expected_visitation(auto, start)
     assert torch.isfinite(D).all() and abs(float(D.sum()) - T) < 1e-2
     # The same map in float64 is within range: partition applies and agrees with log space.
     p64 = soft_value_iteration(mdp, R.double(), horizon=T, method="partition")
@@ -223,9 +223,9 @@ def test_input_errors_are_clear():
         bad = torch.zeros(1, 4, 4)
         bad[0, wall[0, 1], wall[0, 2]] = 1.0
         with pytest.raises(ValueError, match="impassable"):
-            expected_visitation(mdp, plan, bad)
+            expected_visitation(plan, bad)
     with pytest.raises(ValueError, match="non-negative"):
-        expected_visitation(mdp, plan, -mdp.state_mask.double())
+        expected_visitation(plan, -mdp.state_mask.double())
 
 
 @pytest.mark.skipif(not torch.cuda.is_available(), reason="no CUDA device on this machine")
@@ -233,9 +233,9 @@ def test_cuda_matches_cpu():
     rng, mdp = _grid(4, 8, 8)
     R = torch.from_numpy(rng.normal(size=(1, 8, 8)))
     start = _start(rng, mdp)
-    cpu = expected_visitation(mdp, soft_value_iteration(mdp, R, horizon=6), start)
+    cpu = expected_visitation(soft_value_iteration(mdp, R, horizon=6), start)
     g = mdp.to("cuda")
-    gpu = expected_visitation(g, soft_value_iteration(g, R.cuda(), horizon=6), start.cuda())
+    gpu = expected_visitation(soft_value_iteration(g, R.cuda(), horizon=6), start.cuda())
     assert torch.allclose(gpu.cpu(), cpu, atol=1e-10)
 
 
@@ -258,7 +258,7 @@ def test_linear_reward_value_is_theta_dot_feature_expectations(seed, gamma, k):
     start = _start(rng, mdp)
     with torch.no_grad():
         plan = soft_value_iteration(mdp, R.detach(), gamma=gamma, tol=1e-13)
-        d = (1 - gamma) * expected_visitation(mdp, plan, start, tol=1e-15)
+        d = (1 - gamma) * expected_visitation(plan, start, tol=1e-15)
         mu = (phi * d.unsqueeze(1)).flatten(2).sum(-1)[0]
         J = float((d * R.detach()).sum()) / (1 - gamma)
     assert abs(J - float(theta.detach() @ mu) / (1 - gamma)) < 1e-9
@@ -282,10 +282,10 @@ def test_partition_replans_only_the_maps_out_of_range():
     start[:, N // 2, N // 2] = 1.0
     start[0, 3, 3] = 0.5
     fast = soft_value_iteration(mdp, R, horizon=T)
-    assert fast.method == "partition" and fast.extras["fallback"][0].tolist() == [1]
+    assert fast.method == "partition" and fast.fallback.maps.tolist() == [1]
     log = soft_value_iteration(mdp, R, horizon=T, method="log")
     assert torch.allclose(fast.values, log.values, rtol=1e-5, atol=1e-3)
     for per_action in (False, True):
-        a = expected_visitation(mdp, fast, start, per_action=per_action)
-        b = expected_visitation(mdp, log, start, per_action=per_action)
+        a = expected_visitation(fast, start, per_action=per_action)
+        b = expected_visitation(log, start, per_action=per_action)
         assert torch.isfinite(a).all() and torch.allclose(a, b, atol=1e-4)

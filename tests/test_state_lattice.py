@@ -98,8 +98,8 @@ def test_state_lattice_matches_dense_reference(goals, sa, horizon, stay):
     start = rng.random(S) * dense.valid
     start /= start.sum()
     st0 = torch.from_numpy(start).view(1, *mdp.state_shape)
-    D = expected_visitation(mdp, plan, st0, tol=1e-15)
-    Dsa = expected_visitation(mdp, plan, st0, per_action=True, tol=1e-15)
+    D = expected_visitation(plan, st0, tol=1e-15)
+    Dsa = expected_visitation(plan, st0, per_action=True, tol=1e-15)
     Dd, Dsad = dense_visitation(dense, LP, start, horizon, 1.0 if horizon else gamma, tol=1e-16)
     assert np.abs(D.numpy().reshape(-1) - Dd).max() < TOL
     assert np.abs(Dsa.numpy().reshape(A, S) - Dsad).max() < TOL
@@ -129,7 +129,7 @@ def test_start_mass_at_later_steps_and_reach_goal_match_dense():
         torch.tensor([e[2] for e in entries], dtype=torch.float64),
         torch.tensor([e[0] for e in entries]),
     )
-    D = expected_visitation(mdp, plan, starts)
+    D = expected_visitation(plan, starts)
     s0 = np.zeros(S)
     s0[entries[0][1]] = 0.6
     s3 = np.zeros(S)
@@ -239,7 +239,7 @@ def test_maxent_gradient_is_expected_minus_expert_and_matches_finite_differences
     g = _directional_check(f, R, rng)
     with torch.no_grad():
         plan = soft_value_iteration(mdp, R, horizon=T, reach_goal=True)
-        D = expected_visitation(mdp, plan, starts, per_action=True)
+        D = expected_visitation(plan, starts, per_action=True)
     assert torch.allclose(g, D - expert, atol=1e-12)
     # demo_log_likelihood differentiates through log-space soft VI by autograd
     _directional_check(lambda r: demo_log_likelihood(mdp, r, demos, horizon=T, reach_goal=True).sum(), R, rng)
@@ -260,7 +260,7 @@ def test_occupancy_identity_on_the_lattice(seed, gamma, sa, stay):
     plan = soft_value_iteration(mdp, R, gamma=gamma, tol=1e-13)
     start = torch.from_numpy(rng.random((1, *mdp.state_shape))) * mdp.state_mask
     start = start / start.sum()
-    d = (1 - gamma) * expected_visitation(mdp, plan, start, per_action=True, tol=1e-15)
+    d = (1 - gamma) * expected_visitation(plan, start, per_action=True, tol=1e-15)
     R_sa = R if sa else R.unsqueeze(1).expand(1, A, *mdp.state_shape)
     R_sa = R_sa * mdp.state_mask.unsqueeze(1)
     J_occ = float((d * R_sa).sum()) / (1 - gamma)

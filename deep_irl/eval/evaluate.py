@@ -70,9 +70,9 @@ def evaluate(
         nll_sum += nll * len(b.demos)
         n_demos += len(b.demos)
         plan = soft_value_iteration(b.mdp, reward, **b.plan_kwargs, **kw)
-        D = expected_visitation(b.mdp, plan, b.starts)
+        D = expected_visitation(plan, b.starts)
         if b.cut_starts is not None:  # paths cut short: expected visits up to where each stops
-            D = D - expected_visitation(b.mdp, plan, b.cut_starts)
+            D = D - expected_visitation(plan, b.cut_starts)
         l1_sum += float(visitation_l1(D, b.expert).sum())
         if do_evd:
             evd_sum += float(expected_value_difference(b.mdp, b.true_reward, reward, world_gamma).sum())

@@ -71,7 +71,7 @@ def evaluate_lattice_paths(
         nll_sum += demo_nll(b.mdp, reward, b.demos, **b.plan_kwargs) * len(b.demos)
         n_demos += len(b.demos)
         plan = soft_value_iteration(b.mdp, reward, **b.plan_kwargs, **kw)
-        D = expected_visitation(b.mdp, plan, b.starts)
+        D = expected_visitation(plan, b.starts)
         l1_sum += float(visitation_l1(D, b.demos.visitation(b.mdp, dtype=D.dtype)).sum())
         if not paths:
             continue

@@ -5,15 +5,21 @@ Public API: :func:`soft_value_iteration` -> :class:`SoftPlan`, :func:`expected_v
 :class:`Trajectories`.
 """
 
+from deep_irl.planning.bellman import soft_backup
+from deep_irl.planning.fixed_point import ConvergenceWarning
+from deep_irl.planning.forward import policy_visitation
 from deep_irl.planning.hard import HardPlan, policy_evaluation, value_iteration
 from deep_irl.planning.objectives import demo_log_likelihood, maxent_loss
 from deep_irl.planning.paths import least_cost_path, path_cost
-from deep_irl.planning.soft_vi import ConvergenceWarning, SoftPlan, soft_backup, soft_value_iteration
+from deep_irl.planning.plan import Fallback, SoftPlan
+from deep_irl.planning.soft_vi import soft_value_iteration
+from deep_irl.planning.starts import Starts
 from deep_irl.planning.trajectories import Trajectories
-from deep_irl.planning.visitation import Starts, expected_visitation, log_partition, policy_visitation
+from deep_irl.planning.visitation import expected_visitation, log_partition
 
 __all__ = [
     "ConvergenceWarning",
+    "Fallback",
     "HardPlan",
     "least_cost_path",
     "path_cost",

@@ -21,6 +21,7 @@ import torch
 import torch.nn.functional as F
 
 from deep_irl.mdp import GridMDP
+from deep_irl.planning.cache import mdp_cache
 
 # A finite stand-in for -inf: CPU kernels (eager exp, inductor's generated loops) are many
 # times slower on infinities. Sums of a few of these stay finite in float32.
@@ -44,7 +45,7 @@ class GridStencil:
 
 def stencil(mdp: GridMDP, dtype: torch.dtype) -> GridStencil:
     """The cached stencil constants of ``mdp`` for ``dtype``."""
-    cache = mdp.__dict__.setdefault("_cache", {})
+    cache = mdp_cache(mdp)
     key = ("stencil", dtype)
     if key in cache:
         return cache[key]

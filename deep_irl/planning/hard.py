@@ -7,18 +7,12 @@ reward is collected at every visited state, terminal states collect their reward
 
 from __future__ import annotations
 
-import warnings
 from dataclasses import dataclass
 
 import torch
 
-from deep_irl.planning.soft_vi import (
-    ConvergenceWarning,
-    MDPLike,
-    normalize_reward,
-    q_values,
-    terminal_reward,
-)
+from deep_irl.planning.bellman import MDPLike, hard_backup, normalize_reward, terminal_reward
+from deep_irl.planning.fixed_point import check_horizon_gamma, fixed_point
 
 
 @dataclass
@@ -44,13 +38,6 @@ class HardPlan:
         return torch.nn.functional.one_hot(a, n_actions).movedim(-1, 1).to(self.values.dtype)
 
 
-def _backup(mdp: MDPLike, reward: torch.Tensor, v: torch.Tensor, gamma: float):
-    q = q_values(mdp, reward, v, gamma)
-    best, arg = q.max(1)
-    best = torch.where(mdp.terminal, terminal_reward(mdp, reward), best)
-    return best.masked_fill(~mdp.state_mask, 0.0), arg
-
-
 def value_iteration(
     mdp: MDPLike,
     reward: torch.Tensor,
@@ -65,6 +52,7 @@ def value_iteration(
     ``reach_goal``: the best path that reaches a terminal state by step T - 1) or the discounted
     fixed point."""
     reward = normalize_reward(mdp, reward)
+    horizon, gamma = check_horizon_gamma(horizon, gamma)
     B = reward.shape[0]
     v = reward.new_zeros((B, *mdp.state_shape))
     if reach_goal:
@@ -72,29 +60,21 @@ def value_iteration(
             raise ValueError("reach_goal needs a finite horizon and terminal states")
         v = torch.full_like(v, float("-inf"))
     if horizon is not None:
-        gamma = 1.0 if gamma is None else float(gamma)
         vs, args = [v], []
-        for _ in range(int(horizon)):
-            v, a = _backup(mdp, reward, v, gamma)
+        for _ in range(horizon):
+            v, a = hard_backup(mdp, reward, v, gamma)
             vs.append(v)
             args.append(a)
-        return HardPlan(
-            torch.stack(vs[::-1]), torch.stack(args[::-1]), int(horizon), gamma, int(horizon), 0.0
-        )
-    if gamma is None or not 0.0 <= gamma < 1.0:
-        raise ValueError(f"discounted value iteration needs gamma in [0, 1), got {gamma}")
-    residual, it = float("inf"), 0
-    while it < max_iter:
-        new, a = _backup(mdp, reward, v, gamma)
-        residual = float((new - v).abs().max())
-        v, it = new, it + 1
-        if residual <= tol:
-            break
-    if residual > tol:
-        warnings.warn(
-            f"value iteration stopped at residual {residual:.3g} > {tol:.3g}", ConvergenceWarning, 2
-        )
-    _, a = _backup(mdp, reward, v, gamma)
+        return HardPlan(torch.stack(vs[::-1]), torch.stack(args[::-1]), horizon, gamma, horizon, 0.0)
+    v, it, residual, _ = fixed_point(
+        lambda x: hard_backup(mdp, reward, x, gamma)[0],
+        v,
+        tol=tol,
+        max_iter=max_iter,
+        what="value iteration",
+        gamma=gamma,
+    )
+    _, a = hard_backup(mdp, reward, v, gamma)
     return HardPlan(v, a, None, gamma, it, residual)
 
 

@@ -15,9 +15,11 @@ from __future__ import annotations
 
 import torch
 
-from deep_irl.planning.soft_vi import MDPLike, normalize_reward, soft_value_iteration
+from deep_irl.planning.bellman import MDPLike, normalize_reward
+from deep_irl.planning.soft_vi import soft_value_iteration
+from deep_irl.planning.starts import Starts, as_starts
 from deep_irl.planning.trajectories import Trajectories
-from deep_irl.planning.visitation import Starts, as_starts, expected_visitation, log_partition
+from deep_irl.planning.visitation import expected_visitation, log_partition
 
 
 class _LogPartition(torch.autograd.Function):
@@ -29,7 +31,7 @@ class _LogPartition(torch.autograd.Function):
         with torch.no_grad():
             plan = soft_value_iteration(mdp, reward.detach(), horizon=horizon, gamma=gamma, **plan_kwargs)
             logz = log_partition(plan, starts)
-            visits = expected_visitation(mdp, plan, starts, per_action=sa)
+            visits = expected_visitation(plan, starts, per_action=sa)
         ctx.save_for_backward(visits)
         out["plan"], out["visitation"] = plan, visits
         return logz
@@ -156,8 +158,13 @@ def demo_log_likelihood(
         step_ll = torch.where(ha, lp_a, torch.zeros_like(lp_a)) + torch.where(
             hn, lp_p, torch.zeros_like(lp_p)
         )
-        # State-only steps inside an action-annotated set (action missing): marginalise.
-        marg = torch.logsumexp(log_pi + torch.log(p_next), 1)
+        # State-only steps inside an action-annotated set (action missing): marginalise. Rows
+        # that do not marginalise (e.g. an action at a demonstration's last state, where every
+        # p_next is 0) get a dummy 0 *before* the logsumexp: an all -inf row would give a NaN
+        # gradient that the outer where cannot mask (0 * NaN = NaN).
+        need = (hn & ~ha).unsqueeze(1)
+        x = torch.where(need, log_pi + torch.log(p_next), torch.zeros_like(log_pi))
+        marg = torch.logsumexp(x, 1)
         step_ll = torch.where(ha, step_ll, torch.where(hn, marg, torch.zeros_like(marg)))
     else:
         step_ll = torch.logsumexp(log_pi + torch.log(p_next), 1)

@@ -15,18 +15,25 @@ the scales are kept, so values are exact.
 
 What rescaling cannot fix is range *within* a component: a cell whose value is more than ~70
 (float32) below its component's best underflows, and the policy there becomes 0/0. :func:`plan`
-checks every stored Z of every passable cell against a safe normal threshold and returns None when
-any falls below, so the caller falls back to log space (always right).
+checks every stored Z of every passable cell against a safe normal threshold and marks the maps
+where any falls below; the dispatcher (:mod:`deep_irl.planning.soft_vi`) replans those alone and
+records them in :attr:`PartitionPlan.fallback`.
 """
 
 from __future__ import annotations
+
+from dataclasses import dataclass
 
 import numpy as np
 import torch
 
 from deep_irl.mdp import GridMDP, TabularMDP
 from deep_irl.planning import grid_kernels as gk
-from deep_irl.planning.soft_vi import MDPLike, SoftPlan
+from deep_irl.planning.bellman import MDPLike
+from deep_irl.planning.cache import mdp_cache
+from deep_irl.planning.forward import forward
+from deep_irl.planning.plan import Fallback, SoftPlan
+from deep_irl.planning.starts import Starts, select_starts
 
 # Smallest Z we trust: far above the subnormal range, with headroom for a few steps of decay.
 _TINY = {torch.float32: 2.0**-100, torch.float64: 2.0**-1000}
@@ -55,7 +62,7 @@ def component_labels(mdp: GridMDP) -> tuple[torch.Tensor, int]:
     Uses scipy.ndimage.label with the 4-neighbourhood for both connectivities: a diagonal move
     needs both orthogonal neighbours passable, so its two cells are 4-connected anyway.
     """
-    cache = mdp.__dict__.setdefault("_cache", {})
+    cache = mdp_cache(mdp)
     if "labels" in cache:
         return cache["labels"]
     from scipy import ndimage
@@ -79,7 +86,7 @@ def secondary_cells(mdp: GridMDP) -> tuple[torch.Tensor, torch.Tensor, int] | No
 
     Only these need their own rescaling: the per-map maximum already normalises the rest.
     """
-    cache = mdp.__dict__.setdefault("_cache", {})
+    cache = mdp_cache(mdp)
     if "secondary" in cache:
         return cache["secondary"]
     labels, n_comp = component_labels(mdp)
@@ -106,9 +113,72 @@ def secondary_cells(mdp: GridMDP) -> tuple[torch.Tensor, torch.Tensor, int] | No
     return result
 
 
+@dataclass
+class ZState:
+    """The stored partition-form recursion of one batch.
+
+    zhat[t] (B, *state) is Z_t divided by every scale applied up to step t; ``norm[t]`` (B,) the
+    per-map divisor m_t of step t; ``logscale[t]`` (B,) the log of the scales of V_t, so
+    V_t = log zhat[t] + logscale[t] (+ ``comp_scale[t]`` on pocket cells). ``w_live`` = exp(r - max r)
+    on live (non-terminal) states. Pockets (``secondary``: flat cells, pocket ids, count) are
+    rescaled at ``comp_steps`` by ``comp_norm[t]`` (n_pockets,).
+    """
+
+    zhat: list[torch.Tensor]
+    w_live: torch.Tensor
+    norm: torch.Tensor
+    logscale: torch.Tensor
+    comp_norm: torch.Tensor | None
+    comp_scale: torch.Tensor | None
+    comp_steps: set[int]
+    secondary: tuple[torch.Tensor, torch.Tensor, int] | None
+
+
+class PartitionPlan(SoftPlan):
+    """A partition-form plan (finite horizon, gamma = 1, deterministic, state reward).
+
+    Attributes (besides :class:`SoftPlan`'s):
+        z: the :class:`ZState`.
+        fallback: the maps replanned alone (out of float range here), or None. Their values and
+            visitations come from ``fallback.plan``.
+    """
+
+    method = "partition"
+
+    def __init__(self, mdp, reward, horizon, z: ZState, compile: bool = False) -> None:
+        super().__init__(mdp, reward, horizon, 1.0, horizon, compile=compile)
+        self.z = z
+        self.fallback: Fallback | None = None
+
+    def _own_values(self, t: int) -> torch.Tensor:
+        z, mask = self.z, self.mdp.state_mask
+        bshape = (self.mdp.batch_size, *([1] * len(self.mdp.state_shape)))
+        v = torch.log(z.zhat[t].masked_fill(~mask, 1.0)) + z.logscale[t].view(bshape)
+        if z.secondary is not None:
+            sec_cells, sec_id, _ = z.secondary
+            v.view(-1)[sec_cells] += z.comp_scale[t][sec_id]
+        return v.masked_fill(~mask, 0.0)
+
+    def _step_values(self, t: int) -> torch.Tensor:
+        v = self._own_values(t)
+        if self.fallback is not None:
+            v[self.fallback.maps] = self.fallback.plan.state_values(t).to(v.dtype)
+        return v
+
+    def visitation(
+        self, starts: Starts, per_action: bool = False, *, tol=1e-10, max_iter=100_000, compile=False
+    ):
+        out = _visitation(self, starts, per_action, compile or self.compile)
+        if self.fallback is not None:
+            maps, sub = self.fallback.maps, self.fallback.plan
+            sub_starts = select_starts(starts, maps, self.mdp.batch_size)
+            out[maps] = sub.visitation(sub_starts, per_action=per_action, compile=compile).to(out.dtype)
+        return out
+
+
 def plan(
     mdp: MDPLike, reward: torch.Tensor, horizon: int, compile: bool = False
-) -> tuple[SoftPlan | None, torch.Tensor]:
+) -> tuple[PartitionPlan | None, torch.Tensor]:
     """Finite-horizon soft VI in rescaled Z-space.
 
     Returns ``(plan, ok)``: ``ok`` (B,) bool marks the maps whose every stored Z stayed in the
@@ -198,99 +268,44 @@ def plan(
     if not bool(ok.any()):
         return None, ok
 
-    def step_values(t: int) -> torch.Tensor:
-        v = torch.log(zhat[t].masked_fill(~mask, 1.0)) + logscale[t].view(bshape)
-        if multi:
-            v.view(-1)[sec_cells] += comp_scale[t][sec_id]
-        return v.masked_fill(~mask, 0.0)
-
-    out = SoftPlan(
-        mdp,
-        reward,
-        horizon,
-        1.0,
-        None,
-        iterations=horizon,
-        method="partition",
-        step_values=step_values,
-        extras={
-            "zhat": zhat,
-            "compile": compile,
-            "w_live": w_live,
-            "norm": norm,
-            "comp_norm": comp_norm,
-            "comp_steps": comp_steps,
-            "secondary": sec,
-        },
-    )
-    return out, ok
+    z = ZState(zhat, w_live, norm, logscale, comp_norm, comp_scale, comp_steps, sec)
+    return PartitionPlan(mdp, reward, horizon, z, compile=compile), ok
 
 
-def visitation(plan: SoftPlan, starts, per_action: bool = False) -> torch.Tensor:
-    """Visitations of a partition-form plan; maps replanned in log space take those results."""
-    out = _visitation(plan, starts, per_action)
-    fallback = plan.extras.get("fallback")
-    if fallback is not None:
-        from deep_irl.planning.visitation import expected_visitation
-
-        failed, sub = fallback
-        sub_starts = select_starts(starts, failed, plan.mdp.batch_size)
-        out[failed] = expected_visitation(sub.mdp, sub, sub_starts, per_action=per_action).to(out.dtype)
-    return out
-
-
-def select_starts(starts, index: torch.Tensor, n_maps: int):
-    """The start entries on maps ``index`` (of ``n_maps``), re-numbered 0..len(index)-1."""
-    from deep_irl.planning.visitation import Starts
-
-    remap = torch.full((n_maps,), -1, dtype=torch.long, device=starts.batch.device)
-    remap[index] = torch.arange(index.numel(), device=starts.batch.device)
-    keep = remap[starts.batch] >= 0
-    return Starts(remap[starts.batch[keep]], starts.state[keep], starts.weight[keep], starts.time[keep])
-
-
-def _visitation(plan: SoftPlan, starts, per_action: bool = False) -> torch.Tensor:
+def _visitation(plan: PartitionPlan, starts: Starts, per_action: bool, compile: bool) -> torch.Tensor:
     """Expected visitations for a partition-form plan (same result as the log-space pass).
 
     On live cells Z_t = w * S_t / n_t (n_t the step's divisors), so d_t / S_t =
     d_t * w / (Z_t * n_t) needs no second stencil: one predecessor sum per step.
     """
-    mdp = plan.mdp
-    ex = plan.extras
-    zhat, w_live, norm = ex["zhat"], ex["w_live"], ex["norm"]
-    B = mdp.batch_size
-    bshape = (B, *([1] * len(mdp.state_shape)))
-    T = plan.horizon
+    mdp, z = plan.mdp, plan.z
+    zhat, w_live = z.zhat, z.w_live
+    bshape = (mdp.batch_size, *([1] * len(mdp.state_shape)))
     grid = isinstance(mdp, GridMDP)
+    dtype = zhat[0].dtype
     if grid:
-        st = gk.stencil(mdp, zhat[0].dtype)
-        visit_step = gk.maybe_compiled(gk.z_visit_step, ex.get("compile", False))
-    times = set(torch.unique(starts.time).tolist())
-    d = starts.to_dense(mdp, zhat[0].dtype, time=0)
-    total = torch.zeros_like(d)
-    total_sa = None
-    for t in range(T):
-        if t > 0 and t in times:
-            d = d + starts.to_dense(mdp, zhat[0].dtype, time=t)
-        total = total + d
-        if t == T - 1 and not per_action:
-            break
-        scale = norm[t].view(bshape)
-        if ex["comp_norm"] is not None and t in ex["comp_steps"]:
-            sec_cells, sec_id, _ = ex["secondary"]
+        st = gk.stencil(mdp, dtype)
+        visit_step = gk.maybe_compiled(gk.z_visit_step, compile)
+
+    def step(t, d, need_next):
+        scale = z.norm[t].view(bshape)
+        if z.comp_norm is not None and t in z.comp_steps:
+            sec_cells, sec_id, _ = z.secondary
             scale = scale.expand_as(zhat[t]).clone()
-            scale.view(-1)[sec_cells] *= ex["comp_norm"][t][sec_id]
+            scale.view(-1)[sec_cells] *= z.comp_norm[t][sec_id]
         if grid and not per_action:
-            d = visit_step(d, zhat[t], zhat[t + 1], w_live, scale, st.moves, st.corner_rev, st.stay_weight)
-            continue
+            return visit_step(
+                d, zhat[t], zhat[t + 1], w_live, scale, st.moves, st.corner_rev, st.stay_weight
+            ), None
         u = d * w_live / torch.where(zhat[t] > 0, zhat[t] * scale, torch.ones_like(zhat[t]))
         nxt = mdp.expect(zhat[t + 1])  # (B, A, *state): Z_{t+1} of each action's target
-        if per_action:
-            m = u.unsqueeze(1) * nxt
-            total_sa = m if total_sa is None else total_sa + m
-        if t < T - 1:
+        m = u.unsqueeze(1) * nxt if per_action else None
+        d_next = None
+        if need_next:
             if grid:
-                d = zhat[t + 1] * gk.sum_stencil(u, st.moves, st.corner_rev, st.stay_weight, -1)
+                d_next = zhat[t + 1] * gk.sum_stencil(u, st.moves, st.corner_rev, st.stay_weight, -1)
             else:
-                d = zhat[t + 1] * mdp.push(u.unsqueeze(1).expand_as(nxt))
-    return total_sa if per_action else total
+                d_next = zhat[t + 1] * mdp.push(u.unsqueeze(1).expand_as(nxt))
+        return d_next, m
+
+    return forward(mdp, starts, dtype, plan.horizon, step, per_action=per_action)

@@ -14,8 +14,8 @@ from dataclasses import dataclass
 
 import torch
 
-from deep_irl.planning.soft_vi import MDPLike
-from deep_irl.planning.visitation import Starts
+from deep_irl.planning.bellman import MDPLike
+from deep_irl.planning.starts import Starts
 
 
 @dataclass

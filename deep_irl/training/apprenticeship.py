@@ -37,7 +37,7 @@ def _policy_visits(batch: Batch, reward: torch.Tensor, planner: str, plan_kwargs
         plan = soft_value_iteration(
             batch.mdp, reward, horizon=batch.horizon, gamma=batch.gamma, **plan_kwargs
         )
-        return expected_visitation(batch.mdp, plan, batch.starts)
+        return expected_visitation(plan, batch.starts)
     if planner == "hard":
         hard = value_iteration(batch.mdp, reward, horizon=batch.horizon, gamma=batch.gamma)
         A = batch.mdp.n_actions

@@ -174,7 +174,7 @@ def objective_step(
         w = batch.demos.weights(batch.size).to(ll.dtype)  # mean over each map's demonstrations
         loss = -(ll * w).sum() / batch.size
         with torch.no_grad():
-            details = {"plan": plan, "visitation": expected_visitation(batch.mdp, plan, batch.starts)}
+            details = {"plan": plan, "visitation": expected_visitation(plan, batch.starts)}
     objective = loss
     if settings.reward_l2:
         # MaxEnt IRL's loss is unbounded below when sampled expert visitations are not any
@@ -346,7 +346,7 @@ def log_map_images(model, problem: Problem, n: int, logger: Logger, step: int, p
     b = problem.batch(maps)
     reward = model(b.features)
     plan = soft_value_iteration(b.mdp, reward, **b.plan_kwargs, **planner)
-    D = expected_visitation(b.mdp, plan, b.starts)
+    D = expected_visitation(plan, b.starts)
     v0 = plan.state_values(0) if b.horizon is not None else plan.values
     v0 = v0.masked_fill(~torch.isfinite(v0), 0.0)
     for i, m in enumerate(maps):
