@@ -24,7 +24,8 @@ import torch
 
 from deep_irl.data.archive import Archive, DatasetError
 from deep_irl.files import atomic_write
-from deep_irl.mdp import MOVES_4, MOVES_8, GridMDP, TabularMDP, pad_maps
+from deep_irl.mdp import GridMDP, TabularMDP, pad_maps
+from deep_irl.mdp.moves import moves_for, steps_valid
 from deep_irl.planning import Trajectories
 
 FORMAT_VERSION = 1
@@ -120,7 +121,7 @@ class GridDataset:
 
     @property
     def moves(self) -> tuple[tuple[int, int], ...]:
-        return MOVES_4 if self.connectivity == 4 else MOVES_8
+        return moves_for(4 if self.connectivity == 4 else 8)  # validate() refuses other values
 
     def __len__(self) -> int:
         return len(self.trajectories)
@@ -235,55 +236,73 @@ class GridDataset:
         p = self.passable[m]
         H, W = p.shape
         goals = self.goals[m] if self.goals is not None else None
-        valid_steps = {mv for mv in self.moves}
-        for k, (r, c) in enumerate(cells.tolist()):
-            if not (0 <= r < H and 0 <= c < W):
+        # Vectorised over the steps; the first failing step is reported, with the checks in
+        # the order a walk along the path would meet them (on the map, passable, not past a
+        # goal, a valid move from the previous cell).
+        L = len(cells)
+        r, c = cells[:, 0], cells[:, 1]
+        on_map = (r >= 0) & (r < H) & (c >= 0) & (c < W)
+        rc, cc = np.clip(r, 0, H - 1), np.clip(c, 0, W - 1)
+        passable = on_map & p[rc, cc]
+        after_goal = np.zeros(L, dtype=bool)
+        if goals is not None:
+            after_goal[:-1] = passable[:-1] & goals[rc[:-1], cc[:-1]]
+        move_ok = np.ones(L, dtype=bool)
+        inside = passable[1:] & passable[:-1]
+        if inside.any():
+            k_in = np.flatnonzero(inside) + 1
+            move_ok[k_in] = steps_valid(p, cells[k_in - 1], cells[k_in], self.connectivity)
+        bad = ~on_map | ~passable | after_goal | ~move_ok
+        if bad.any():
+            k = int(np.flatnonzero(bad)[0])
+            rk, ck = int(r[k]), int(c[k])
+            if not on_map[k]:
                 self._fail(
-                    f"{where} step {k}: cell ({r}, {c}) is off map {m} of size {H} x {W}",
+                    f"{where} step {k}: cell ({rk}, {ck}) is off map {m} of size {H} x {W}",
                     "Snap the path to the map or crop it.",
                 )
-            if not p[r, c]:
-                self._fail(f"{where} step {k}: cell ({r}, {c}) of map {m} is impassable", "Fix the path.")
-            if goals is not None and goals[r, c] and k < len(cells) - 1:
+            if not passable[k]:
+                self._fail(f"{where} step {k}: cell ({rk}, {ck}) of map {m} is impassable", "Fix the path.")
+            if after_goal[k]:
                 self._fail(
-                    f"{where} step {k}: the path continues after reaching goal ({r}, {c})",
+                    f"{where} step {k}: the path continues after reaching goal ({rk}, {ck})",
                     "End trajectories at their goal.",
                 )
-            if k == 0:
-                continue
             pr, pc = (int(x) for x in cells[k - 1])
-            dr, dc = r - pr, c - pc
-            ok = (dr, dc) in valid_steps
-            if ok and dr != 0 and dc != 0:
-                ok = bool(p[pr + dr, pc] and p[pr, pc + dc])
-            if not ok:
-                self._fail(
-                    f"{where} step {k}: move ({pr}, {pc}) -> ({r}, {c}) is not allowed with "
-                    f"{self.connectivity}-connectivity (no corner cutting)",
-                    "Densify the path into single valid moves.",
-                )
+            self._fail(
+                f"{where} step {k}: move ({pr}, {pc}) -> ({rk}, {ck}) is not allowed with "
+                f"{self.connectivity}-connectivity (no corner cutting)",
+                "Densify the path into single valid moves.",
+            )
         if self.actions is not None:
             acts = np.asarray(self.actions[j])
-            L = len(cells)
             if acts.ndim != 1 or len(acts) not in (L, L - 1):
                 self._fail(
                     f"{where}: {len(acts)} actions for {L} cells", "Give one action per cell or one fewer."
                 )
             A = len(self.moves)
-            for k, a in enumerate(acts):
-                if a == -1:
-                    continue
-                if not 0 <= a < A:
+            out_of_range = (acts != -1) & ((acts < 0) | (acts >= A))
+            wrong = np.zeros(len(acts), dtype=bool)
+            if self.slip == 0.0:
+                n = min(len(acts), L - 1)  # actions followed by a recorded next cell
+                a = acts[:n]
+                moved = cells[1 : n + 1] - cells[:n]
+                target = np.asarray(self.moves, dtype=np.int64)[np.clip(a, 0, A - 1)]
+                mismatch = (moved != target).any(1)
+                if self.invalid == "stay":
+                    mismatch &= (moved != 0).any(1)
+                wrong[:n] = (a != -1) & ~out_of_range[:n] & mismatch
+            bad = out_of_range | wrong
+            if bad.any():
+                k = int(np.flatnonzero(bad)[0])
+                a = int(acts[k])
+                if out_of_range[k]:
                     self._fail(f"{where} step {k}: action {a} outside 0..{A - 1}", "Fix the action index.")
-                if self.slip == 0.0 and k + 1 < L:
-                    dr, dc = self.moves[a]
-                    moved = tuple(int(x) for x in cells[k + 1] - cells[k])
-                    if moved != (dr, dc) and not (self.invalid == "stay" and moved == (0, 0)):
-                        self._fail(
-                            f"{where} step {k}: action {a} {self.moves[a]} does not lead from "
-                            f"{tuple(int(x) for x in cells[k])} to {tuple(int(x) for x in cells[k + 1])}",
-                            "Fix the action or the cells.",
-                        )
+                self._fail(
+                    f"{where} step {k}: action {a} {self.moves[a]} does not lead from "
+                    f"{tuple(int(x) for x in cells[k])} to {tuple(int(x) for x in cells[k + 1])}",
+                    "Fix the action or the cells.",
+                )
 
     # ------------------------------------------------------------------ demonstrations cut short
     def incomplete(self) -> np.ndarray:

@@ -45,6 +45,7 @@ from PIL import Image
 from scipy.ndimage import distance_transform_edt
 
 from deep_irl.data.dataset import DatasetError, GridDataset
+from deep_irl.mdp.moves import corner_free
 
 MODES = ("trinary", "scale", "raw")
 REQUIRED_KEYS = ("image", "resolution", "origin", "negate", "occupied_thresh", "free_thresh")
@@ -642,7 +643,7 @@ def densify_cells(
                 fail_at(k, f"crosses impassable cell ({r}, {c})")
             if corner:
                 a, b = passable[pr, c], passable[r, pc]  # the two orthogonal neighbours
-                if connectivity == 8 and a and b:
+                if connectivity == 8 and corner_free(passable, pr, pc, r - pr, c - pc):
                     pass
                 elif a:
                     out.append((pr, c))
@@ -673,7 +674,8 @@ def _merge_diagonals(path: np.ndarray, passable: np.ndarray, anchors: Sequence[b
             d2 = (c[0] - b[0], c[1] - b[1])
             unit = abs(d1[0]) + abs(d1[1]) == 1 and abs(d2[0]) + abs(d2[1]) == 1
             perpendicular = unit and d1[0] * d2[0] + d1[1] * d2[1] == 0
-            if perpendicular and passable[a[0] + d2[0], a[1] + d2[1]]:
+            # b is passable (on the path); the diagonal a -> c must not cut the other corner.
+            if perpendicular and corner_free(passable, a[0], a[1], c[0] - a[0], c[1] - a[1]):
                 out.append(c)
                 k += 2
                 continue

@@ -6,7 +6,8 @@ All expose the same small interface that :mod:`deep_irl.planning` needs:
 ``available``, ``choice_mask``, ``terminal``, ``state_mask``, ``state_shape``.
 """
 
-from deep_irl.mdp.grid import MOVES_4, MOVES_8, GridMDP, pad_maps
+from deep_irl.mdp.grid import GridMDP, pad_maps
+from deep_irl.mdp.moves import MOVES_4, MOVES_8, move_index, moves_for, valid_moves
 from deep_irl.mdp.primitives import PrimitiveError, PrimitiveSet, generate_primitives, read_primitives
 from deep_irl.mdp.state_lattice import StateLatticeMDP
 from deep_irl.mdp.tabular import TabularMDP
@@ -24,5 +25,8 @@ __all__ = [
     "MDP",
     "MOVES_4",
     "MOVES_8",
+    "move_index",
+    "moves_for",
+    "valid_moves",
     "pad_maps",
 ]

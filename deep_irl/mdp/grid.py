@@ -5,7 +5,7 @@ Semantics (docs/mdp.md states the same rules):
 * Action 0 is *stay*; actions 1.. are the moves in :attr:`GridMDP.moves`.
 * A move is **valid** in cell s when its target is on the map and passable; a diagonal move also
   needs both orthogonal neighbours passable (no corner cutting). *Stay* is valid in every
-  passable cell.
+  passable cell. (The rule lives in :mod:`deep_irl.mdp.moves`.)
 * ``invalid="mask"``: only valid actions are available (an invalid one has probability 0).
   ``invalid="stay"``: every action is available and an invalid one leaves the agent in place.
 * ``slip``: with that probability the executed action is drawn uniformly from the actions
@@ -25,8 +25,10 @@ from collections.abc import Sequence
 import torch
 import torch.nn.functional as F
 
-MOVES_4: tuple[tuple[int, int], ...] = ((0, 0), (-1, 0), (0, 1), (1, 0), (0, -1))
-MOVES_8: tuple[tuple[int, int], ...] = MOVES_4 + ((-1, 1), (1, 1), (1, -1), (-1, -1))
+from deep_irl.mdp.moves import MOVES_4, MOVES_8, moves_for, valid_moves
+
+__all__ = ["MOVES_4", "MOVES_8", "GridMDP", "pad_maps"]
+
 INVALID_MODES = ("mask", "stay")
 
 
@@ -78,7 +80,7 @@ class GridMDP:
         self.connectivity = connectivity
         self.invalid = invalid
         self.slip = slip
-        self.moves: list[tuple[int, int]] = list(MOVES_4 if connectivity == 4 else MOVES_8)
+        self.moves: list[tuple[int, int]] = list(moves_for(connectivity))
         self.state_mask = passable
         if goals is None:
             terminal = torch.zeros_like(passable)
@@ -96,7 +98,7 @@ class GridMDP:
                 raise ValueError("GridMDP: a goal lies on an impassable cell; goals must be passable")
             terminal = goals
         self.terminal = terminal
-        self.valid = _valid_moves(passable, self.moves)
+        self.valid = valid_moves(passable, self.moves)
         if invalid == "mask":
             self.available = self.valid
         else:
@@ -224,23 +226,6 @@ class GridMDP:
             -1,
         )
         return nxt, prob
-
-
-def _valid_moves(passable: torch.Tensor, moves: Sequence[tuple[int, int]]) -> torch.Tensor:
-    """bool (B, A, H, W): target on the map and passable, no corner cutting, source passable."""
-    B, H, W = passable.shape
-    pp = F.pad(passable, (1, 1, 1, 1), value=False)
-
-    def at(dr: int, dc: int) -> torch.Tensor:
-        return pp[:, 1 + dr : 1 + dr + H, 1 + dc : 1 + dc + W]
-
-    out = []
-    for dr, dc in moves:
-        ok = passable & at(dr, dc)
-        if dr != 0 and dc != 0:
-            ok = ok & at(dr, 0) & at(0, dc)
-        out.append(ok)
-    return torch.stack(out, 1)
 
 
 def pad_maps(maps: Sequence[torch.Tensor], value: float | bool = False) -> torch.Tensor:

@@ -21,6 +21,7 @@ import torch
 import torch.nn.functional as F
 
 from deep_irl.mdp import GridMDP
+from deep_irl.mdp.moves import corner_mask, is_diagonal
 from deep_irl.planning.cache import mdp_cache
 
 # A finite stand-in for -inf: CPU kernels (eager exp, inductor's generated loops) are many
@@ -50,17 +51,12 @@ def stencil(mdp: GridMDP, dtype: torch.dtype) -> GridStencil:
     if key in cache:
         return cache[key]
     passable = mdp.state_mask
-    B, H, W = passable.shape
-    pp = F.pad(passable, (1, 1, 1, 1), value=False)
-
-    def at(dr: int, dc: int) -> torch.Tensor:
-        return pp[:, 1 + dr : 1 + dr + H, 1 + dc : 1 + dc + W]
-
-    diags = [m for m in mdp.moves if m[0] != 0 and m[1] != 0]
+    diags = [m for m in mdp.moves if is_diagonal(m)]
     corner = corner_rev = log_corner = log_corner_rev = None
     if diags:
-        c = torch.stack([at(dr, 0) & at(0, dc) for dr, dc in diags]).to(dtype)
-        cr = torch.stack([at(-dr, 0) & at(0, -dc) for dr, dc in diags]).to(dtype)
+        # The corner rule at the source cell, and the same rule seen from the target (reverse move).
+        c = torch.stack([corner_mask(passable, dr, dc) for dr, dc in diags]).to(dtype)
+        cr = torch.stack([corner_mask(passable, -dr, -dc) for dr, dc in diags]).to(dtype)
         corner, corner_rev = c, cr
         log_corner = (1 - c) * NEG  # 0 or NEG
         log_corner_rev = (1 - cr) * NEG

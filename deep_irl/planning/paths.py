@@ -14,7 +14,7 @@ import numpy as np
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
 
-from deep_irl.mdp.grid import MOVES_4, MOVES_8
+from deep_irl.mdp.moves import moves_for, valid_moves
 
 
 def grid_graph(passable: np.ndarray, cost: np.ndarray, connectivity: int = 8) -> csr_matrix:
@@ -22,18 +22,12 @@ def grid_graph(passable: np.ndarray, cost: np.ndarray, connectivity: int = 8) ->
     passable = np.asarray(passable, dtype=bool)
     cost = np.asarray(cost, dtype=np.float64)
     H, W = passable.shape
-    rows, cols = np.mgrid[0:H, 0:W]
+    flat = np.arange(H * W).reshape(H, W)
+    moves = moves_for(connectivity)
+    valid = valid_moves(passable, moves)  # (A, H, W), the GridMDP rule
     src, dst = [], []
-    pp = np.pad(passable, 1, constant_values=False)
-
-    def at(dr, dc):
-        return pp[1 + dr : 1 + dr + H, 1 + dc : 1 + dc + W]
-
-    for dr, dc in (MOVES_4 if connectivity == 4 else MOVES_8)[1:]:
-        ok = passable & at(dr, dc)
-        if dr and dc:
-            ok &= at(dr, 0) & at(0, dc)
-        s = (rows * W + cols)[ok]
+    for a, (dr, dc) in enumerate(moves[1:], start=1):  # stay-free: 4 or 8 edges per cell
+        s = flat[valid[a]]
         src.append(s)
         dst.append(s + dr * W + dc)
     src = np.concatenate(src)
