@@ -17,6 +17,7 @@ from deep_irl.testing import (
     random_grid,
     random_lattice,
 )
+from deep_irl.testing.bench_maps import FAMILIES, benchmark_maps
 
 TOL = 1e-9
 COMBOS = list(
@@ -126,3 +127,16 @@ def test_start_mass_entering_at_later_steps(method):
     later = np.zeros(16)
     later[np.flatnonzero(passable)[-1]] = 0.25
     _compare(mdp, dense, rng.normal(size=(4, 4)), 6, None, start0, method, start_by_time={2: later, 5: later})
+
+
+@pytest.mark.parametrize("family", FAMILIES)
+def test_benchmark_map_families_match_dense_reference(family):
+    """The maps scripts/bench_planner.py times (open + uniform start, 8% obstacles + centre start,
+    reward scale 3 + corner start), small: both recursions agree with the dense reference."""
+    n = 8
+    passable, reward, start = benchmark_maps(family, n, 1, seed=3, dtype=torch.float64)
+    mdp = GridMDP(passable, 8, invalid="stay")
+    dense = dense_grid(passable[0].numpy(), 8, "stay")
+    for method in ("log", "partition"):
+        plan = _compare(mdp, dense, reward[0].numpy(), 2 * n, None, start[0].numpy().reshape(-1), method)
+        assert plan.method == method
