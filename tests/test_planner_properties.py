@@ -158,12 +158,14 @@ def test_discounted_convergence_is_reported_and_warned():
 
 
 def test_partition_falls_back_when_float32_range_is_exceeded():
-    """A 64 x 64 block of cost >= 5 inside a 128 x 128 map: Z underflows in float32 there. The
-    partition form must notice and the result must equal log space."""
+    """A 64 x 64 block of cost 10 inside a 128 x 128 map: within one block of steps of the
+    per-cell offsets its Z falls ~e^-80 behind (float32 holds e^-69). The partition form must
+    notice and the result must equal log space. (Before the per-cell offsets, cost 5 was enough
+    to leave the float32 range; see the next test.)"""
     N, T = 128, 256
     passable = torch.ones(1, N, N, dtype=torch.bool)
     R = torch.full((1, N, N), -0.1)
-    R[0, 32:96, 32:96] = -5.0
+    R[0, 32:96, 32:96] = -10.0
     mdp = GridMDP(passable, 8)
     start = torch.zeros(1, N, N)
     start[0, 64, 64] = 1.0
@@ -184,9 +186,25 @@ def test_partition_falls_back_when_float32_range_is_exceeded():
     assert torch.allclose(p64.values.float(), log.values, rtol=1e-4, atol=1e-2)
 
 
+def test_partition_holds_steep_maps_in_float32():
+    """The map that used to leave the float32 range (a 64 x 64 block of cost 5, 128 x 128,
+    T = 256) stays in range with per-cell offsets: no replanning, and log space agrees."""
+    N, T = 128, 256
+    R = torch.full((1, N, N), -0.1)
+    R[0, 32:96, 32:96] = -5.0
+    mdp = GridMDP(torch.ones(1, N, N, dtype=torch.bool), 8)
+    start = torch.zeros(1, N, N)
+    start[0, 64, 64] = 1.0
+    fast = soft_value_iteration(mdp, R, horizon=T)
+    log = soft_value_iteration(mdp, R, horizon=T, method="log")
+    assert fast.method == "partition" and fast.fallback is None
+    assert torch.allclose(fast.values, log.values, rtol=1e-5, atol=1e-3)
+    assert torch.allclose(expected_visitation(fast, start), expected_visitation(log, start), atol=1e-4)
+
+
 def test_partition_handles_walled_off_pockets():
     """Disconnected pockets have fewer paths and fall behind the rest of the map by a factor
-    that grows with T; per-component rescaling keeps the partition form exact."""
+    that grows with T; the per-cell offsets keep the partition form exact."""
     passable = torch.ones(1, 40, 40, dtype=torch.bool)
     passable[0, 10, :] = False  # a wall splits the map into two components
     passable[0, 30:33, 30:33] = False
@@ -276,7 +294,7 @@ def test_partition_replans_only_the_maps_out_of_range():
     N, T = 96, 192
     passable = torch.ones(2, N, N, dtype=torch.bool)
     R = torch.full((2, N, N), -0.1)
-    R[1, 20:76, 20:76] = -5.0  # out of float32 range (as above)
+    R[1, 20:76, 20:76] = -10.0  # out of float32 range (as above)
     mdp = GridMDP(passable, 8)
     start = torch.zeros(2, N, N)
     start[:, N // 2, N // 2] = 1.0

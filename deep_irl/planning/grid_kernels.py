@@ -148,13 +148,33 @@ def log_visit_step(d, v_t, v_next, reward, live, state_mask, moves, log_corner_r
 
 
 # ---------------------------------------------------------------------- partition steps
-def z_value_step(z_next, w_live, goal_term, state_mask, moves, corner, stay):
-    """One normalised backward step: Z_t / m_t, the per-map divisor m_t, and each map's smallest Z_t on a state.
+def edge_weights(offset, valid_w, moves) -> torch.Tensor:
+    """E_a(s) = valid_w_a(s) * exp(o(s + m_a) - o(s)) as (A, B, H, W) in ``valid_w``'s dtype.
 
-    Y_t = w * S_t on live cells plus ``goal_term`` (the terminal cells' exp(r(g)) in this step's
-    units, or None); m_t is the per-map maximum of Y_t.
+    ``offset`` (B, H, W) float64 per-cell log units, ``valid_w`` (A, B, H, W) the move weights
+    (0/1 with the corner rule; the stay entry counts the invalid moves that stay put). The
+    differences of neighbouring offsets are bounded by the reward range, so E stays in float range
+    unless |r| is huge (then it overflows to inf, and the caller's range check refuses the map).
     """
-    y = w_live * sum_stencil(z_next, moves, corner, stay, +1)
+    H, W = offset.shape[-2:]
+    op = F.pad(offset, (1, 1, 1, 1))
+    diff = torch.stack([op[:, 1 + dr : 1 + dr + H, 1 + dc : 1 + dc + W] - offset for dr, dc in moves])
+    e = torch.exp(diff.to(valid_w.dtype))
+    return torch.where(valid_w > 0, valid_w * e, torch.zeros_like(e))
+
+
+def z_value_step(z_next, w_live, goal_term, state_mask, moves, weights):
+    """One normalised backward step: Z_t / m_t, the per-map divisor m_t, each map's smallest Z_t.
+
+    Y_t(s) = w(s) sum_a E_a(s) Z_{t+1}(s + m_a) on live cells plus ``goal_term`` (the terminal
+    cells' exp(r(g)) in this step's units, or None); m_t is the per-map maximum of Y_t.
+    """
+    H, W = z_next.shape[-2:]
+    views = _views(F.pad(z_next, (1, 1, 1, 1)), moves, H, W, +1)
+    acc = views[0] * weights[0]
+    for i in range(1, len(moves)):
+        acc = acc + views[i] * weights[i]
+    y = w_live * acc
     if goal_term is not None:
         y = y + goal_term
     m = y.reshape(y.shape[0], -1).amax(1)
@@ -163,10 +183,16 @@ def z_value_step(z_next, w_live, goal_term, state_mask, moves, corner, stay):
     return z, m, z.masked_fill(~state_mask, 1.0).reshape(z.shape[0], -1).amin(1)
 
 
-def z_visit_step(d, z_t, z_next, w_live, scale, moves, corner_rev, stay):
-    """d_{t+1} = Z_{t+1} * sum over predecessors of d / S_t, with 1 / S_t = w / (Z_t * scale)."""
-    u = d * w_live / torch.where(z_t > 0, z_t * scale, torch.ones_like(z_t))
-    return z_next * sum_stencil(u, moves, corner_rev, stay, -1)
+def z_visit_step(d, z_t, z_next, w_live, norm, moves, weights):
+    """d_{t+1}(s') = Z_{t+1}(s') sum_{(s, a) -> s'} u(s) E_a(s), u = d w / (Z_t m_t) (= d / S_t)."""
+    H, W = d.shape[-2:]
+    u = d * w_live / torch.where(z_t > 0, z_t * norm, torch.ones_like(z_t))
+    acc = None
+    for i, (dr, dc) in enumerate(moves):
+        up = F.pad(u * weights[i], (1, 1, 1, 1))
+        v = up[:, 1 - dr : 1 - dr + H, 1 - dc : 1 - dc + W]
+        acc = v if acc is None else acc + v
+    return z_next * acc
 
 
 _COMPILED: dict = {}

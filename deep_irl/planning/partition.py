@@ -7,38 +7,42 @@ recursion with no exp or log per step:
     pi_t(a|s) = Z_{t+1}(next_a(s)) / S_t(s)
     d_{t+1}(s') = Z_{t+1}(s') * sum_{(s, a) -> s'} d_t(s) / S_t(s)
 
-Rescaling keeps numbers in range: every step divides Z_t by its per-map maximum, and every few
-steps the cells of walled-off pockets (components other than a map's largest) by their pocket's
-maximum (a pocket has fewer paths, so its Z falls behind the rest of the map by a factor that
-grows with T; components never exchange mass, so they can be scaled independently). The logs of
-the scales are kept, so values are exact.
+Rescaling keeps numbers in range without any replanning. Every step divides Z_t by its per-map
+maximum m_t, and every :data:`BLOCK` steps (grids) each cell's Z is absorbed into a per-cell
+float64 offset o(s), so Z is stored in units exp(L_t + o(s)). The recursion then carries edge
+weights E_a(s) = exp(o(s + m_a) - o(s)), bounded by the reward range because neighbouring values
+differ by at most one step's reward:
 
-What rescaling cannot fix is range *within* a component: a cell whose value is more than ~70
-(float32) below its component's best underflows, and the policy there becomes 0/0. :func:`plan`
-checks every stored Z of every passable cell against a safe normal threshold and marks the maps
-where any falls below; the dispatcher (:mod:`deep_irl.planning.soft_vi`) replans those alone and
-records them in :attr:`PartitionPlan.fallback`.
+    Z_t(s) = w(s) sum_a E_a(s) Z_{t+1}(s + m_a) / m_t,   pi_t(a|s) = E_a(s) Z_{t+1}(s + m_a) w(s) / (Z_t(s) m_t)
+
+A cell can then fall behind its map's best by at most a block's worth of steps, whatever the
+horizon (walled-off pockets, long dead ends, steep rewards), instead of T steps' worth.
+:func:`plan` still checks every stored Z against a safe normal threshold and every edge weight for
+overflow (|r| in the hundreds), and marks the maps that fail; the dispatcher
+(:mod:`deep_irl.planning.soft_vi`) replans those alone and records them in
+:attr:`PartitionPlan.fallback`.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
-import numpy as np
 import torch
+import torch.nn.functional as F
 
 from deep_irl.mdp import GridMDP, TabularMDP
 from deep_irl.planning import grid_kernels as gk
 from deep_irl.planning.bellman import MDPLike
-from deep_irl.planning.cache import mdp_cache
 from deep_irl.planning.forward import forward
 from deep_irl.planning.plan import Fallback, SoftPlan
 from deep_irl.planning.starts import Starts, select_starts
 
 # Smallest Z we trust: far above the subnormal range, with headroom for a few steps of decay.
 _TINY = {torch.float32: 2.0**-100, torch.float64: 2.0**-1000}
-# Steps between per-component rescales (each step can shrink a pocket by at most ~A * e^{dr}).
-_COMPONENT_EVERY = 4
+# Steps per block of per-cell offsets (grids). Within a block a cell's Z can drift from the map's
+# best by at most ~K (log A + reward range) nats: 8 * (2.2 + 3.2) = 43 for the reward-scale-3
+# benchmark maps, well inside float32's ~69 (the range check catches the rest).
+BLOCK = 8
 
 
 def applicable(mdp: MDPLike, reward: torch.Tensor, horizon: int | None, gamma: float) -> tuple[bool, str]:
@@ -56,82 +60,34 @@ def applicable(mdp: MDPLike, reward: torch.Tensor, horizon: int | None, gamma: f
     return True, ""
 
 
-def component_labels(mdp: GridMDP) -> tuple[torch.Tensor, int]:
-    """Global connected-component ids (B, H, W) of passable cells (-1 elsewhere) and their count.
-
-    Uses scipy.ndimage.label with the 4-neighbourhood for both connectivities: a diagonal move
-    needs both orthogonal neighbours passable, so its two cells are 4-connected anyway.
-    """
-    cache = mdp_cache(mdp)
-    if "labels" in cache:
-        return cache["labels"]
-    from scipy import ndimage
-
-    structure = ndimage.generate_binary_structure(2, 1)
-    passable = mdp.state_mask.cpu().numpy()
-    out = np.full(passable.shape, -1, dtype=np.int64)
-    offset = 0
-    for b in range(passable.shape[0]):
-        lab, n = ndimage.label(passable[b], structure=structure)
-        out[b] = np.where(lab > 0, lab - 1 + offset, -1)
-        offset += n
-    result = (torch.from_numpy(out).to(mdp.device), offset)
-    cache["labels"] = result
-    return result
-
-
-def secondary_cells(mdp: GridMDP) -> tuple[torch.Tensor, torch.Tensor, int] | None:
-    """The cells outside each map's largest connected component (walled-off pockets): their flat
-    indices into (B * H * W), their pocket id (0..n-1) and the number of pockets; None without any.
-
-    Only these need their own rescaling: the per-map maximum already normalises the rest.
-    """
-    cache = mdp_cache(mdp)
-    if "secondary" in cache:
-        return cache["secondary"]
-    labels, n_comp = component_labels(mdp)
-    B = mdp.batch_size
-    result = None
-    if n_comp > B:
-        flat = labels.reshape(-1)
-        sizes = torch.bincount(flat[flat >= 0], minlength=n_comp)
-        comp_map = torch.zeros(n_comp, dtype=torch.long, device=flat.device)
-        cell_map = torch.arange(B, device=flat.device).repeat_interleave(mdp.n_states)
-        comp_map[flat[flat >= 0]] = cell_map[flat >= 0]
-        # the largest component of each map (ties: the first)
-        best = torch.full((B,), -1, dtype=torch.long, device=flat.device)
-        order = torch.argsort(sizes, stable=True)  # ascending: later writes win
-        best[comp_map[order]] = order
-        is_main = torch.zeros(n_comp, dtype=torch.bool, device=flat.device)
-        is_main[best[best >= 0]] = True
-        sec_cells = ((flat >= 0) & ~is_main[flat.clamp(min=0)]).nonzero().squeeze(1)
-        if sec_cells.numel():
-            comps = flat[sec_cells]
-            uniq, local = torch.unique(comps, return_inverse=True)
-            result = (sec_cells, local, int(uniq.numel()))
-    cache["secondary"] = result
-    return result
-
-
 @dataclass
 class ZState:
     """The stored partition-form recursion of one batch.
 
-    zhat[t] (B, *state) is Z_t divided by every scale applied up to step t; ``norm[t]`` (B,) the
-    per-map divisor m_t of step t; ``logscale[t]`` (B,) the log of the scales of V_t, so
-    V_t = log zhat[t] + logscale[t] (+ ``comp_scale[t]`` on pocket cells). ``w_live`` = exp(r - max r)
-    on live (non-terminal) states. Pockets (``secondary``: flat cells, pocket ids, count) are
-    rescaled at ``comp_steps`` by ``comp_norm[t]`` (n_pockets,).
+    ``zhat[t]`` (B, *state) is Z_t in units exp(logscale[t] + offsets[block[t]]): a per-map log
+    scale (B,) and per-cell float64 offsets (B, *state) that change every :data:`BLOCK` steps, so
+    V_t = log zhat[t] + logscale[t] + offsets[block[t]]. ``norm[t]`` (B,) is the per-map divisor
+    m_t of step t. Step t reads Z_{t+1} in the units of ``block_of_step[t]``: ``zhat[t + 1]``
+    inside a block, and at a block's first step the cells where Z_{t+1} > 0 (the new offsets
+    absorb it: o_new = o_old + log zhat[t + 1]). ``w_live`` = exp(r - max r) on live cells,
+    ``valid_w`` (A, B, *state) the move weights (None for non-grid MDPs, which use one block).
     """
 
     zhat: list[torch.Tensor]
     w_live: torch.Tensor
     norm: torch.Tensor
     logscale: torch.Tensor
-    comp_norm: torch.Tensor | None
-    comp_scale: torch.Tensor | None
-    comp_steps: set[int]
-    secondary: tuple[torch.Tensor, torch.Tensor, int] | None
+    offsets: list[torch.Tensor]
+    block: list[int]
+    block_of_step: list[int]
+    valid_w: torch.Tensor | None
+
+    def read(self, t: int) -> torch.Tensor:
+        """Z_{t+1} as step t reads it (see the class docstring)."""
+        z = self.zhat[t + 1]
+        if self.block_of_step[t] != self.block[t + 1]:
+            return (z > 0).to(z.dtype)
+        return z
 
 
 class PartitionPlan(SoftPlan):
@@ -153,10 +109,8 @@ class PartitionPlan(SoftPlan):
     def _own_values(self, t: int) -> torch.Tensor:
         z, mask = self.z, self.mdp.state_mask
         bshape = (self.mdp.batch_size, *([1] * len(self.mdp.state_shape)))
-        v = torch.log(z.zhat[t].masked_fill(~mask, 1.0)) + z.logscale[t].view(bshape)
-        if z.secondary is not None:
-            sec_cells, sec_id, _ = z.secondary
-            v.view(-1)[sec_cells] += z.comp_scale[t][sec_id]
+        units = z.logscale[t].view(bshape).to(torch.float64) + z.offsets[z.block[t]]
+        v = torch.log(z.zhat[t].masked_fill(~mask, 1.0)) + units.to(z.zhat[t].dtype)
         return v.masked_fill(~mask, 0.0)
 
     def _step_values(self, t: int) -> torch.Tensor:
@@ -176,14 +130,24 @@ class PartitionPlan(SoftPlan):
         return out
 
 
+def move_weights(mdp: GridMDP, dtype: torch.dtype) -> torch.Tensor:
+    """(A, B, H, W): 1 for a valid move (corner rule included), 0 else; the stay entry is the
+    number of actions that leave the agent in place (1 + invalid ones with ``invalid="stay"``)."""
+    st = gk.stencil(mdp, dtype)
+    w = mdp.valid.transpose(0, 1).to(dtype)
+    if st.stay_weight is not None:
+        w[0] = st.stay_weight
+    return w
+
+
 def plan(
     mdp: MDPLike, reward: torch.Tensor, horizon: int, compile: bool = False
 ) -> tuple[PartitionPlan | None, torch.Tensor]:
     """Finite-horizon soft VI in rescaled Z-space.
 
-    Returns ``(plan, ok)``: ``ok`` (B,) bool marks the maps whose every stored Z stayed in the
-    float range; ``plan`` is None when no map did. Values and visitations of maps with
-    ``ok == False`` are not to be used (the caller replans them in log space).
+    Returns ``(plan, ok)``: ``ok`` (B,) bool marks the maps whose every stored Z and every edge
+    weight stayed in the float range; ``plan`` is None when no map did. Values and visitations of
+    maps with ``ok == False`` are not to be used (the caller replans them).
     """
     dtype = reward.dtype
     B = mdp.batch_size
@@ -193,43 +157,51 @@ def plan(
     rmax = torch.where(torch.isfinite(rmax), rmax, torch.zeros_like(rmax))
     w = torch.exp(reward - rmax.view(bshape)).masked_fill(~mask, 0.0)
     w_live = w.masked_fill(mdp.terminal, 0.0)
-
     grid = isinstance(mdp, GridMDP)
-    sec = None
     if grid:
-        st = gk.stencil(mdp, dtype)
+        valid_w = move_weights(mdp, dtype)
         value_step = gk.maybe_compiled(gk.z_value_step, compile)
-        sec = secondary_cells(mdp)
-    multi = sec is not None
-    if multi:
-        sec_cells, sec_id, n_comp = sec
-        sec_map = sec_cells // mdp.n_states
+        moves = tuple(mdp.moves)
+    else:
+        valid_w = None
     has_goals = bool(mdp.terminal.any())
+    w_goal = w.masked_fill(~mdp.terminal, 0.0) if has_goals else None
+    rmax64 = rmax.to(torch.float64).view(bshape)
 
     tiny = _TINY[dtype]
     zhat: list[torch.Tensor] = [None] * (horizon + 1)  # type: ignore[list-item]
     zhat[horizon] = mask.to(dtype)
-    logscale = reward.new_zeros((horizon + 1, B))
-    comp_scale = reward.new_zeros((horizon + 1, n_comp)) if multi else None
+    logscale = torch.zeros(horizon + 1, B, dtype=torch.float64, device=mask.device)
     norm = reward.new_ones((horizon + 1, B))  # the per-map divisor m_t applied at step t
-    comp_norm = reward.new_ones((horizon + 1, n_comp)) if multi else None
-    comp_steps: set[int] = set()  # steps at which the pockets were rescaled
-    alive = torch.ones(B, dtype=torch.bool, device=mask.device)  # maps still in range so far
+    offsets = [torch.zeros(mask.shape, dtype=torch.float64, device=mask.device)]
+    block = [0] * (horizon + 1)
+    block_of_step = [0] * horizon
+    weights = gk.edge_weights(offsets[0], valid_w, moves) if grid else None
+    ok = torch.ones(B, dtype=torch.bool, device=mask.device)
     smallest = []  # per step and map, the smallest Z on a passable cell (checked once at the end)
-    w_goal = w.masked_fill(~mdp.terminal, 0.0) if has_goals else None
     for t in range(horizon - 1, -1, -1):
+        j = block[t + 1]
+        z_next = zhat[t + 1]
+        if grid and t < horizon - 1 and (horizon - 1 - t) % BLOCK == 0:
+            # A new block: absorb Z_{t+1} into per-cell offsets, so that no cell drifts out of
+            # range however far it falls behind the map's best over the horizon.
+            pos = z_next > 0
+            o = offsets[j] + torch.log(torch.where(pos, z_next, torch.ones_like(z_next))).to(torch.float64)
+            offsets.append(o)
+            j = len(offsets) - 1
+            z_next = pos.to(dtype)
+            weights = gk.edge_weights(o, valid_w, moves)
+            ok &= torch.isfinite(weights).flatten(2).all(2).all(0)
+        block_of_step[t] = j
         goal_term = None
         if has_goals:
-            # Terminal cells hold exp(r(g)); in this step's units exp(rmax + O_{t+1}(g)).
-            off = logscale[t + 1].view(bshape).expand_as(w_goal)
-            if multi:
-                off = off.clone()
-                off.view(-1)[sec_cells] += comp_scale[t + 1][sec_id]
-            goal_term = w_goal * torch.exp(-off)
+            # Terminal cells hold exp(r(g)); in this step's units exp(rmax + L_{t+1} + o(g)).
+            off = logscale[t + 1].view(bshape) + offsets[j]
+            goal_term = (w_goal.to(torch.float64) * torch.exp(-off)).to(dtype)
         if grid:
-            y, m, low = value_step(zhat[t + 1], w_live, goal_term, mask, st.moves, st.corner, st.stay_weight)
+            y, m, low = value_step(z_next, w_live, goal_term, mask, moves, weights)
         else:
-            y = w_live * mdp.expect(zhat[t + 1]).sum(1)
+            y = w_live * mdp.expect(z_next).sum(1)
             if goal_term is not None:
                 y = y + goal_term
             m = y.reshape(B, -1).amax(1)
@@ -237,75 +209,68 @@ def plan(
             y = y / m.view(bshape)
             low = y.masked_fill(~mask, 1.0).reshape(B, -1).amin(1)
         norm[t] = m
-        logscale[t] = rmax + logscale[t + 1] + torch.log(m)
-        if multi:
-            comp_scale[t] = comp_scale[t + 1]
-            if t % _COMPONENT_EVERY == 0 or t == 0:
-                comp_steps.add(t)
-                vals = y.reshape(-1)[sec_cells]
-                mc = torch.zeros(n_comp, dtype=dtype, device=y.device).scatter_reduce(
-                    0, sec_id, vals, "amax", include_self=False
-                )
-                mc = torch.where(mc > 0, mc, torch.ones_like(mc))
-                y = y.clone()
-                y.view(-1)[sec_cells] = vals / mc[sec_id]
-                comp_norm[t] = mc
-                comp_scale[t] = comp_scale[t] + torch.log(mc)
-                low = y.masked_fill(~mask, 1.0).reshape(B, -1).amin(1)
+        logscale[t] = rmax64.view(B) + logscale[t + 1] + torch.log(m).to(torch.float64)
         zhat[t] = y
+        block[t] = j
         smallest.append(low)
-        alive &= low >= tiny
-        if t % 16 == 0 and not bool(alive.any()):
-            return None, alive  # every map is out of range already: stop early
+        if t % 16 == 0 and not bool((ok & (torch.stack(smallest) >= tiny).all(0)).any()):
+            return None, torch.zeros_like(ok)  # every map is out of range already: stop early
 
     # NaN compares False with everything, so test "all finite and >= tiny" positively, per map.
-    ok = (torch.stack(smallest) >= tiny).all(0) & torch.isfinite(logscale).all(0)
-    if multi:
-        comp_ok = torch.isfinite(comp_scale).all(0)
-        bad = torch.zeros(B, dtype=torch.bool, device=mask.device)
-        bad[sec_map[~comp_ok[sec_id]]] = True
-        ok = ok & ~bad
+    ok = ok & (torch.stack(smallest) >= tiny).all(0) & torch.isfinite(logscale).all(0)
     if not bool(ok.any()):
         return None, ok
-
-    z = ZState(zhat, w_live, norm, logscale, comp_norm, comp_scale, comp_steps, sec)
+    z = ZState(zhat, w_live, norm, logscale, offsets, block, block_of_step, valid_w)
     return PartitionPlan(mdp, reward, horizon, z, compile=compile), ok
 
 
 def _visitation(plan: PartitionPlan, starts: Starts, per_action: bool, compile: bool) -> torch.Tensor:
     """Expected visitations for a partition-form plan (same result as the log-space pass).
 
-    On live cells Z_t = w * S_t / n_t (n_t the step's divisors), so d_t / S_t =
-    d_t * w / (Z_t * n_t) needs no second stencil: one predecessor sum per step.
+    pi_t(a|s) = Z_{t+1}(s + m_a) E_a(s) / S_t(s) and, on live cells, S_t = Z_t m_t / w, so
+    d_{t+1}(s') = Z_{t+1}(s') sum_{(s, a) -> s'} E_a(s) d_t(s) w(s) / (Z_t(s) m_t): one weighted
+    predecessor sum per step, no exp or log.
     """
     mdp, z = plan.mdp, plan.z
     zhat, w_live = z.zhat, z.w_live
     bshape = (mdp.batch_size, *([1] * len(mdp.state_shape)))
     grid = isinstance(mdp, GridMDP)
     dtype = zhat[0].dtype
+    weights, weights_block = None, None
     if grid:
-        st = gk.stencil(mdp, dtype)
         visit_step = gk.maybe_compiled(gk.z_visit_step, compile)
+        moves = tuple(mdp.moves)
 
     def step(t, d, need_next):
-        scale = z.norm[t].view(bshape)
-        if z.comp_norm is not None and t in z.comp_steps:
-            sec_cells, sec_id, _ = z.secondary
-            scale = scale.expand_as(zhat[t]).clone()
-            scale.view(-1)[sec_cells] *= z.comp_norm[t][sec_id]
+        nonlocal weights, weights_block
+        norm = z.norm[t].view(bshape)
+        z_next = z.read(t)
+        if grid:
+            j = z.block_of_step[t]
+            if weights_block != j:
+                weights, weights_block = gk.edge_weights(z.offsets[j], z.valid_w, moves), j
         if grid and not per_action:
-            return visit_step(
-                d, zhat[t], zhat[t + 1], w_live, scale, st.moves, st.corner_rev, st.stay_weight
-            ), None
-        u = d * w_live / torch.where(zhat[t] > 0, zhat[t] * scale, torch.ones_like(zhat[t]))
-        nxt = mdp.expect(zhat[t + 1])  # (B, A, *state): Z_{t+1} of each action's target
+            return visit_step(d, zhat[t], z_next, w_live, norm, moves, weights), None
+        u = d * w_live / torch.where(zhat[t] > 0, zhat[t] * norm, torch.ones_like(zhat[t]))
+        if grid:
+            # (B, A, *state): Z_{t+1} of each move's target times its edge weight
+            H, W = mdp.state_shape
+            zp = F.pad(z_next, (1, 1, 1, 1))
+            nxt = torch.stack([zp[:, 1 + dr : 1 + dr + H, 1 + dc : 1 + dc + W] for dr, dc in moves], 1)
+            w_sa = weights.transpose(0, 1).clone()
+            w_sa[:, 0] = mdp.state_mask.to(dtype)  # per action: stay itself has weight 1
+            nxt = nxt * w_sa
+            if mdp.invalid == "stay":  # an invalid action stays put: Z_{t+1}(s), weight 1
+                nxt = torch.where(mdp.valid, nxt, z_next.unsqueeze(1) * mdp.state_mask.unsqueeze(1))
+        else:
+            nxt = mdp.expect(z_next)
         m = u.unsqueeze(1) * nxt if per_action else None
         d_next = None
         if need_next:
             if grid:
-                d_next = zhat[t + 1] * gk.sum_stencil(u, st.moves, st.corner_rev, st.stay_weight, -1)
+                d_next = visit_step(d, zhat[t], z_next, w_live, norm, moves, weights)
             else:
-                d_next = zhat[t + 1] * mdp.push(u.unsqueeze(1).expand_as(nxt))
+                d_next = z_next * mdp.push(u.unsqueeze(1).expand_as(nxt))
         return d_next, m
 
     return forward(mdp, starts, dtype, plan.horizon, step, per_action=per_action)
