@@ -14,6 +14,7 @@ case is computed from them (see ``bound_seconds``) and the ratio measured / boun
     python scripts/bench_planner.py                 # the full table (several minutes on 2 cores)
     python scripts/bench_planner.py --quick         # N = 16, 32 only
     python scripts/bench_planner.py --json out.json
+    python scripts/bench_planner.py --acceptance    # the acceptance checks only (printed first in every run)
 
 Maps: reward -(0.1 + U[0, 1)) per cell, 8% of the cells covered by random rectangular
 obstacles; invalid moves keep the agent in place (``invalid="stay"``), which is what the dense
@@ -82,7 +83,12 @@ def run_case(case: dict) -> dict:
 
     n, batch, reps = case["n"], case["batch"], case["reps"]
     horizon = 2 * n
-    passable, reward, start = make_maps(n, batch, obstacle_share=case.get("obstacle_share", 0.08))
+    if case.get("family"):
+        from deep_irl.testing.bench_maps import benchmark_maps
+
+        passable, reward, start = benchmark_maps(case["family"], n, batch)
+    else:
+        passable, reward, start = make_maps(n, batch, obstacle_share=case.get("obstacle_share", 0.08))
     out = {**case, "horizon": horizon}
     if case["variant"] == "dense":
         from deep_irl.testing.dense import dense_grid, mce_dense_baseline
@@ -115,8 +121,7 @@ def run_case(case: dict) -> dict:
     method = "log" if case["variant"].startswith("log") else "auto"
     compile_ = case["variant"].endswith("compile")
     kw = {"horizon": horizon, "method": method, "compile": compile_}
-    expert = torch.zeros_like(reward)
-    expert[:, n // 2, n // 2] = float(horizon)
+    expert = start * float(horizon)  # any expert visitation: the gradient's cost is the same
 
     def forward():
         with torch.no_grad():
@@ -225,6 +230,69 @@ def bound_seconds(n: int, batch: int, method: str, limits: dict) -> tuple[float,
     return max(traffic, exps), ("exp" if exps > traffic else "traffic")
 
 
+def exp_bound_seconds(n: int, batch: int, horizon: int, limits: dict, n_actions: int = 9) -> float:
+    """The exp bound of the acceptance checks: 2 A B S T exps (one per (cell, action) in the
+    backward and in the forward pass of log space) at the exp rate measured in the same run."""
+    return 2 * n_actions * batch * n * n * horizon / limits["exp_per_s"]
+
+
+def _worker(case: dict, env: dict | None = None) -> dict:
+    res = subprocess.run(
+        [sys.executable, os.path.abspath(__file__), "--worker", json.dumps(case)],
+        capture_output=True,
+        text=True,
+        cwd=os.path.dirname(HERE),
+        env=env,
+    )
+    if res.returncode != 0:
+        raise RuntimeError(res.stderr[-2000:])
+    return json.loads(res.stdout.strip().splitlines()[-1])
+
+
+def acceptance_checks(limits: dict, reps: int, with_256: bool = True, threads: int | None = None) -> dict:
+    """The issue's acceptance figures, in one run, eager (no torch.compile), each case in a fresh
+    subprocess: forward time / exp bound on the three families, N=64 B=1 vs the dense baseline,
+    fwd+grad / fwd, N=256 B=16 T=512 peak memory."""
+    from deep_irl.testing.bench_maps import FAMILIES
+
+    out: dict = {"families": {}}
+    print(f"acceptance (eager, {threads} threads): N=128 B=16 T=256, 8-connected, float32")
+    for fam in FAMILIES:
+        row = _worker(
+            {"n": 128, "batch": 16, "variant": "auto", "reps": reps, "family": fam, "threads": threads}
+        )
+        bound = exp_bound_seconds(128, 16, 256, limits)
+        row.update(
+            exp_bound_s=bound, ratio=row["forward_s"] / bound, grad_over_fwd=row["grad_s"] / row["forward_s"]
+        )
+        out["families"][fam] = row
+        print(
+            f"  {fam:10s} forward {row['forward_s']:.3f} s = {row['ratio']:.2f}x the exp bound ({bound:.3f} s; "
+            f"target <= 2.5x); fwd+grad {row['grad_s']:.3f} s = {row['grad_over_fwd']:.2f}x fwd (target <= 1.3x); "
+            f"method {row['method']}",
+            flush=True,
+        )
+    dense = _worker({"n": 64, "batch": 1, "variant": "dense", "reps": 1})
+    fast = _worker({"n": 64, "batch": 1, "variant": "auto", "reps": max(reps, 3), "threads": threads})
+    out["n64"] = {
+        "dense_s": dense["forward_s"],
+        "auto_s": fast["forward_s"],
+        "speedup": dense["forward_s"] / fast["forward_s"],
+    }
+    print(
+        f"  N=64 B=1 T=128: dense {dense['forward_s']:.3f} s, ours {fast['forward_s']:.4f} s: "
+        f"{out['n64']['speedup']:.0f}x (target >= 300x)",
+        flush=True,
+    )
+    if with_256:
+        env = {**os.environ, "MALLOC_MMAP_THRESHOLD_": "65536"}
+        case = {"n": 256, "batch": 16, "variant": "auto", "reps": 1, "mode": "memory", "threads": threads}
+        peak = max(_worker({**case, "call": c}, env)["peak_mb"] for c in ("forward", "forward_grad"))
+        out["n256_peak_mb"] = peak
+        print(f"  N=256 B=16 T=512 peak {peak / 1024:.2f} GiB (target < 4 GiB)", flush=True)
+    return out
+
+
 def growth_exponent(rows: list[dict], variant: str, batch: int) -> float | None:
     pts = [(r["n"], r["forward_s"]) for r in rows if r["variant"] == variant and r["batch"] == batch]
     pts = [p for p in pts if p[0] >= 32]
@@ -245,6 +313,20 @@ def main(argv: list[str] | None = None) -> dict:
     ap.add_argument("--reps", type=int, default=3)
     ap.add_argument("--obstacle-share", type=float, default=0.08, help="share of cells under obstacles")
     ap.add_argument("--json", default=None, help="write the results here")
+    ap.add_argument(
+        "--acceptance",
+        action="store_true",
+        help="only the acceptance checks: the three map families at N=128 B=16 T=256 against the exp "
+        "bound, N=64 B=1 against the dense baseline, fwd+grad / fwd, N=256 B=16 T=512 peak memory",
+    )
+    ap.add_argument("--skip-256", action="store_true", help="acceptance: leave out the N=256 memory case")
+    ap.add_argument(
+        "--threads",
+        type=int,
+        default=None,
+        help="torch threads for the limits and every case (1 on a shared machine: a descheduled "
+        "worker thread stalls every parallel op, which distorts the exp rate far more than the planner)",
+    )
     ap.add_argument("--worker", default=None, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.worker:
@@ -252,11 +334,25 @@ def main(argv: list[str] | None = None) -> dict:
         return {}
 
     sizes = args.sizes or ([16, 32] if args.quick else [16, 32, 64, 128, 256])
+    if args.threads:
+        torch.set_num_threads(args.threads)
     limits = machine_limits()
     print(
         f"machine: {os.cpu_count()} cores, torch {torch.__version__}, {torch.get_num_threads()} threads; "
         f"exp {limits['exp_per_s'] / 1e9:.2f} G/s (float32), copy bandwidth {limits['bandwidth_Bps'] / 1e9:.1f} GB/s"
     )
+    acceptance = acceptance_checks(
+        limits, args.reps, with_256=not args.skip_256, threads=torch.get_num_threads()
+    )
+    if args.acceptance:
+        out = {
+            "machine": {"cores": os.cpu_count(), "torch": torch.__version__, **limits},
+            "acceptance": acceptance,
+        }
+        if args.json:
+            with open(args.json, "w") as f:
+                json.dump(out, f, indent=2)
+        return out
     rows = []
     tmp = os.path.join("/tmp", f"bench_dense_{os.getpid()}")
     for n in sizes:
@@ -314,6 +410,7 @@ def main(argv: list[str] | None = None) -> dict:
     _print_table(rows, exps)
     out = {
         "machine": {"cores": os.cpu_count(), "torch": torch.__version__, **limits},
+        "acceptance": acceptance,
         "rows": rows,
         "growth_exponent": exps,
     }
