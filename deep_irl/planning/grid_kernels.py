@@ -163,36 +163,45 @@ def edge_weights(offset, valid_w, moves) -> torch.Tensor:
     return torch.where(valid_w > 0, valid_w * e, torch.zeros_like(e))
 
 
+def reverse_weights(weights, moves) -> torch.Tensor:
+    """E'_a(s') = E_a(s' - m_a): the edge weights indexed at the target (for the forward pass)."""
+    H, W = weights.shape[-2:]
+    wp = F.pad(weights, (1, 1, 1, 1))
+    return torch.stack(
+        [wp[i, :, 1 - dr : 1 - dr + H, 1 - dc : 1 - dc + W] for i, (dr, dc) in enumerate(moves)]
+    )
+
+
+def weighted_stencil(x, moves, weights, sign: int) -> torch.Tensor:
+    """out(s) = sum_a weights_a(s) x(s + sign * m_a); x padded once, accumulated in place."""
+    H, W = x.shape[-2:]
+    views = _views(F.pad(x, (1, 1, 1, 1)), moves, H, W, sign)
+    acc = views[0] * weights[0]
+    for i in range(1, len(moves)):
+        acc.addcmul_(views[i], weights[i])
+    return acc
+
+
 def z_value_step(z_next, w_live, goal_term, state_mask, moves, weights):
     """One normalised backward step: Z_t / m_t, the per-map divisor m_t, each map's smallest Z_t.
 
     Y_t(s) = w(s) sum_a E_a(s) Z_{t+1}(s + m_a) on live cells plus ``goal_term`` (the terminal
     cells' exp(r(g)) in this step's units, or None); m_t is the per-map maximum of Y_t.
     """
-    H, W = z_next.shape[-2:]
-    views = _views(F.pad(z_next, (1, 1, 1, 1)), moves, H, W, +1)
-    acc = views[0] * weights[0]
-    for i in range(1, len(moves)):
-        acc = acc + views[i] * weights[i]
-    y = w_live * acc
+    y = weighted_stencil(z_next, moves, weights, +1).mul_(w_live)
     if goal_term is not None:
         y = y + goal_term
     m = y.reshape(y.shape[0], -1).amax(1)
     m = torch.where(m > 0, m, torch.ones_like(m))
-    z = y / m.view(-1, 1, 1)
+    z = y.div_(m.view(-1, 1, 1))
     return z, m, z.masked_fill(~state_mask, 1.0).reshape(z.shape[0], -1).amin(1)
 
 
-def z_visit_step(d, z_t, z_next, w_live, norm, moves, weights):
-    """d_{t+1}(s') = Z_{t+1}(s') sum_{(s, a) -> s'} u(s) E_a(s), u = d w / (Z_t m_t) (= d / S_t)."""
-    H, W = d.shape[-2:]
+def z_visit_step(d, z_t, z_next, w_live, norm, moves, rev_weights):
+    """d_{t+1}(s') = Z_{t+1}(s') sum_a E'_a(s') u(s' - m_a), u = d w / (Z_t m_t) (= d / S_t), with
+    E'_a(s') = E_a(s' - m_a) (:func:`reverse_weights`)."""
     u = d * w_live / torch.where(z_t > 0, z_t * norm, torch.ones_like(z_t))
-    acc = None
-    for i, (dr, dc) in enumerate(moves):
-        up = F.pad(u * weights[i], (1, 1, 1, 1))
-        v = up[:, 1 - dr : 1 - dr + H, 1 - dc : 1 - dc + W]
-        acc = v if acc is None else acc + v
-    return z_next * acc
+    return weighted_stencil(u, moves, rev_weights, -1).mul_(z_next)
 
 
 _COMPILED: dict = {}

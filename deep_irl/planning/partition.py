@@ -236,21 +236,22 @@ def _visitation(plan: PartitionPlan, starts: Starts, per_action: bool, compile: 
     bshape = (mdp.batch_size, *([1] * len(mdp.state_shape)))
     grid = isinstance(mdp, GridMDP)
     dtype = zhat[0].dtype
-    weights, weights_block = None, None
+    weights, weights_block, rev = None, None, None
     if grid:
         visit_step = gk.maybe_compiled(gk.z_visit_step, compile)
         moves = tuple(mdp.moves)
 
     def step(t, d, need_next):
-        nonlocal weights, weights_block
+        nonlocal weights, weights_block, rev
         norm = z.norm[t].view(bshape)
         z_next = z.read(t)
         if grid:
             j = z.block_of_step[t]
             if weights_block != j:
                 weights, weights_block = gk.edge_weights(z.offsets[j], z.valid_w, moves), j
+                rev = gk.reverse_weights(weights, moves)
         if grid and not per_action:
-            return visit_step(d, zhat[t], z_next, w_live, norm, moves, weights), None
+            return visit_step(d, zhat[t], z_next, w_live, norm, moves, rev), None
         u = d * w_live / torch.where(zhat[t] > 0, zhat[t] * norm, torch.ones_like(zhat[t]))
         if grid:
             # (B, A, *state): Z_{t+1} of each move's target times its edge weight
@@ -268,7 +269,7 @@ def _visitation(plan: PartitionPlan, starts: Starts, per_action: bool, compile: 
         d_next = None
         if need_next:
             if grid:
-                d_next = visit_step(d, zhat[t], z_next, w_live, norm, moves, weights)
+                d_next = visit_step(d, zhat[t], z_next, w_live, norm, moves, rev)
             else:
                 d_next = z_next * mdp.push(u.unsqueeze(1).expand_as(nxt))
         return d_next, m
