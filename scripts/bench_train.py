@@ -135,7 +135,10 @@ def main(argv: list[str] | None = None) -> dict:
     ap.add_argument("--epoch-maps", type=int, default=None)
     ap.add_argument("--epoch-demos", type=int, default=None)
     ap.add_argument("--json", default=None)
+    ap.add_argument("--threads", type=int, default=None, help="torch threads (1 on a shared machine)")
     args = ap.parse_args(argv)
+    if args.threads:
+        torch.set_num_threads(args.threads)
     steps = args.steps or (2 if args.quick else 5)
     maps = args.epoch_maps or (100 if args.quick else 1000)
     n_demos = args.epoch_demos or 10 * maps
