@@ -135,6 +135,7 @@ def main(argv: list[str] | None = None) -> dict:
     ap.add_argument("--epoch-maps", type=int, default=None)
     ap.add_argument("--epoch-demos", type=int, default=None)
     ap.add_argument("--json", default=None)
+    ap.add_argument("--epoch-only", action="store_true", help="only the epoch (no per-step cases)")
     ap.add_argument("--threads", type=int, default=None, help="torch threads (1 on a shared machine)")
     args = ap.parse_args(argv)
     if args.threads:
@@ -146,7 +147,7 @@ def main(argv: list[str] | None = None) -> dict:
         f"machine: {os.cpu_count()} cores, torch {torch.__version__}, {torch.get_num_threads()} threads (eager)"
     )
     rows = []
-    for n in (64, 128):
+    for n in () if args.epoch_only else (64, 128):
         for kind in ("cell_mlp", "conv"):
             r = steps_per_s(kind, n, 16, steps, demos_per_map=10)
             rows.append(r)
