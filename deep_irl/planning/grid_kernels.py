@@ -5,7 +5,8 @@ Two recursions use them:
 * log space: V_t = r + LSE_a [V_{t+1}(s + m_a) + mask_a(s)] and the matching forward pass
   d_{t+1}(s') = exp(V_{t+1}(s') + LSE_a [X(s' - m_a) + mask'_a(s')]) with X = log(d) - (V_t - r),
   an exact rewrite of d_{t+1}(s') = sum_{(s, a) -> s'} d_t(s) pi_t(a|s) for deterministic moves;
-* partition (Z) space: sums of shifted views weighted by 0/1 masks.
+* partition (Z) space: sums of shifted views weighted by per-move edge weights (the move rule,
+  the stay weight and the per-cell offsets folded into one tensor per block of steps).
 
 Masks: a shifted view of a padded array already gives "nothing" off the map, and impassable cells
 hold NEG (log) or 0 (Z); only the corner rule of diagonal moves and, for ``invalid="stay"``, the
@@ -36,10 +37,8 @@ class GridStencil:
     """Per-(MDP, dtype) constants of the fused kernels."""
 
     moves: tuple[tuple[int, int], ...]
-    corner: torch.Tensor | None  # (n_diag, B, H, W) 0/1: corner rule at the source cell
-    corner_rev: torch.Tensor | None  # same rule indexed at the target cell (reverse move)
-    log_corner: torch.Tensor | None
-    log_corner_rev: torch.Tensor | None
+    log_corner: torch.Tensor | None  # (n_diag, B, H, W) 0 or NEG: corner rule at the source cell
+    log_corner_rev: torch.Tensor | None  # same rule indexed at the target cell (reverse move)
     stay_weight: torch.Tensor | None  # (B, H, W): 1 + invalid moves that stay put ("stay" mode)
     log_stay_weight: torch.Tensor | None
 
@@ -52,21 +51,18 @@ def stencil(mdp: GridMDP, dtype: torch.dtype) -> GridStencil:
         return cache[key]
     passable = mdp.state_mask
     diags = [m for m in mdp.moves if is_diagonal(m)]
-    corner = corner_rev = log_corner = log_corner_rev = None
+    log_corner = log_corner_rev = None
     if diags:
         # The corner rule at the source cell, and the same rule seen from the target (reverse move).
         c = torch.stack([corner_mask(passable, dr, dc) for dr, dc in diags]).to(dtype)
         cr = torch.stack([corner_mask(passable, -dr, -dc) for dr, dc in diags]).to(dtype)
-        corner, corner_rev = c, cr
         log_corner = (1 - c) * NEG  # 0 or NEG
         log_corner_rev = (1 - cr) * NEG
     stay_weight = log_stay_weight = None
     if mdp.invalid == "stay":
         stay_weight = (1 + (mdp.available & ~mdp.valid).sum(1)).to(dtype) * passable
         log_stay_weight = torch.log(stay_weight.clamp(min=1))
-    out = GridStencil(
-        tuple(mdp.moves), corner, corner_rev, log_corner, log_corner_rev, stay_weight, log_stay_weight
-    )
+    out = GridStencil(tuple(mdp.moves), log_corner, log_corner_rev, stay_weight, log_stay_weight)
     cache[key] = out
     return out
 
@@ -103,22 +99,6 @@ def lse_stencil(x: torch.Tensor, moves, log_corner, log_stay, sign: int) -> tupl
     for v in views[1:]:
         acc = acc + torch.exp(torch.clamp(v - m, min=EXP_FLOOR))
     return (m + torch.log(acc)).masked_fill(empty, 0.0), empty
-
-
-def sum_stencil(z: torch.Tensor, moves, corner, stay, sign: int) -> torch.Tensor:
-    """out(s) = sum_a z(s + sign * m_a) with the same masks; z holds 0 off-states."""
-    H, W = z.shape[-2:]
-    zp = F.pad(z, (1, 1, 1, 1))
-    views = _views(zp, moves, H, W, sign)
-    acc = views[0] * stay if stay is not None else views[0]
-    k = 0
-    for i, (dr, dc) in enumerate(moves[1:], start=1):
-        if dr != 0 and dc != 0:
-            acc = acc + views[i] * corner[k]
-            k += 1
-        else:
-            acc = acc + views[i]
-    return acc
 
 
 # ---------------------------------------------------------------------- log-space steps
