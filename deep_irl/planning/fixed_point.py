@@ -57,7 +57,8 @@ def fixed_point(
         if new.numel():
             d = new.detach()
             residual = float((d - v.detach()).abs().max())
-            stop = max(tol, 4.0 * eps * float(d.abs().max()))
+            finite = d[torch.isfinite(d)]  # an infinite entry must not lift the floor to inf
+            stop = max(tol, 4.0 * eps * float(finite.abs().max())) if finite.numel() else tol
         else:
             residual = 0.0
         v = new
