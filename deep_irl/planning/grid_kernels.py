@@ -5,7 +5,8 @@ Two recursions use them:
 * log space: V_t = r + LSE_a [V_{t+1}(s + m_a) + mask_a(s)] and the matching forward pass
   d_{t+1}(s') = exp(V_{t+1}(s') + LSE_a [X(s' - m_a) + mask'_a(s')]) with X = log(d) - (V_t - r),
   an exact rewrite of d_{t+1}(s') = sum_{(s, a) -> s'} d_t(s) pi_t(a|s) for deterministic moves;
-* partition (Z) space: sums of shifted views weighted by 0/1 masks.
+* partition (Z) space: sums of shifted views weighted by per-move edge weights (the move rule,
+  the stay weight and the per-cell offsets folded into one tensor per block of steps).
 
 Masks: a shifted view of a padded array already gives "nothing" off the map, and impassable cells
 hold NEG (log) or 0 (Z); only the corner rule of diagonal moves and, for ``invalid="stay"``, the
@@ -21,6 +22,8 @@ import torch
 import torch.nn.functional as F
 
 from deep_irl.mdp import GridMDP
+from deep_irl.mdp.moves import corner_mask, is_diagonal
+from deep_irl.planning.cache import mdp_cache
 
 # A finite stand-in for -inf: CPU kernels (eager exp, inductor's generated loops) are many
 # times slower on infinities. Sums of a few of these stay finite in float32.
@@ -34,42 +37,32 @@ class GridStencil:
     """Per-(MDP, dtype) constants of the fused kernels."""
 
     moves: tuple[tuple[int, int], ...]
-    corner: torch.Tensor | None  # (n_diag, B, H, W) 0/1: corner rule at the source cell
-    corner_rev: torch.Tensor | None  # same rule indexed at the target cell (reverse move)
-    log_corner: torch.Tensor | None
-    log_corner_rev: torch.Tensor | None
+    log_corner: torch.Tensor | None  # (n_diag, B, H, W) 0 or NEG: corner rule at the source cell
+    log_corner_rev: torch.Tensor | None  # same rule indexed at the target cell (reverse move)
     stay_weight: torch.Tensor | None  # (B, H, W): 1 + invalid moves that stay put ("stay" mode)
     log_stay_weight: torch.Tensor | None
 
 
 def stencil(mdp: GridMDP, dtype: torch.dtype) -> GridStencil:
     """The cached stencil constants of ``mdp`` for ``dtype``."""
-    cache = mdp.__dict__.setdefault("_cache", {})
+    cache = mdp_cache(mdp)
     key = ("stencil", dtype)
     if key in cache:
         return cache[key]
     passable = mdp.state_mask
-    B, H, W = passable.shape
-    pp = F.pad(passable, (1, 1, 1, 1), value=False)
-
-    def at(dr: int, dc: int) -> torch.Tensor:
-        return pp[:, 1 + dr : 1 + dr + H, 1 + dc : 1 + dc + W]
-
-    diags = [m for m in mdp.moves if m[0] != 0 and m[1] != 0]
-    corner = corner_rev = log_corner = log_corner_rev = None
+    diags = [m for m in mdp.moves if is_diagonal(m)]
+    log_corner = log_corner_rev = None
     if diags:
-        c = torch.stack([at(dr, 0) & at(0, dc) for dr, dc in diags]).to(dtype)
-        cr = torch.stack([at(-dr, 0) & at(0, -dc) for dr, dc in diags]).to(dtype)
-        corner, corner_rev = c, cr
+        # The corner rule at the source cell, and the same rule seen from the target (reverse move).
+        c = torch.stack([corner_mask(passable, dr, dc) for dr, dc in diags]).to(dtype)
+        cr = torch.stack([corner_mask(passable, -dr, -dc) for dr, dc in diags]).to(dtype)
         log_corner = (1 - c) * NEG  # 0 or NEG
         log_corner_rev = (1 - cr) * NEG
     stay_weight = log_stay_weight = None
     if mdp.invalid == "stay":
         stay_weight = (1 + (mdp.available & ~mdp.valid).sum(1)).to(dtype) * passable
         log_stay_weight = torch.log(stay_weight.clamp(min=1))
-    out = GridStencil(
-        tuple(mdp.moves), corner, corner_rev, log_corner, log_corner_rev, stay_weight, log_stay_weight
-    )
+    out = GridStencil(tuple(mdp.moves), log_corner, log_corner_rev, stay_weight, log_stay_weight)
     cache[key] = out
     return out
 
@@ -108,22 +101,6 @@ def lse_stencil(x: torch.Tensor, moves, log_corner, log_stay, sign: int) -> tupl
     return (m + torch.log(acc)).masked_fill(empty, 0.0), empty
 
 
-def sum_stencil(z: torch.Tensor, moves, corner, stay, sign: int) -> torch.Tensor:
-    """out(s) = sum_a z(s + sign * m_a) with the same masks; z holds 0 off-states."""
-    H, W = z.shape[-2:]
-    zp = F.pad(z, (1, 1, 1, 1))
-    views = _views(zp, moves, H, W, sign)
-    acc = views[0] * stay if stay is not None else views[0]
-    k = 0
-    for i, (dr, dc) in enumerate(moves[1:], start=1):
-        if dr != 0 and dc != 0:
-            acc = acc + views[i] * corner[k]
-            k += 1
-        else:
-            acc = acc + views[i]
-    return acc
-
-
 # ---------------------------------------------------------------------- log-space steps
 def log_value_step(v_next, reward, terminal_shift, state_mask, terminal, moves, log_corner, log_stay):
     """V_t for state reward r and deterministic moves (terminal cells: r - ``terminal_shift``).
@@ -151,25 +128,60 @@ def log_visit_step(d, v_t, v_next, reward, live, state_mask, moves, log_corner_r
 
 
 # ---------------------------------------------------------------------- partition steps
-def z_value_step(z_next, w_live, goal_term, state_mask, moves, corner, stay):
-    """One normalised backward step: Z_t / m_t, the per-map divisor m_t, and each map's smallest Z_t on a state.
+def edge_weights(offset, valid_w, moves) -> torch.Tensor:
+    """E_a(s) = valid_w_a(s) * exp(o(s + m_a) - o(s)) as (A, B, H, W) in ``valid_w``'s dtype.
 
-    Y_t = w * S_t on live cells plus ``goal_term`` (the terminal cells' exp(r(g)) in this step's
-    units, or None); m_t is the per-map maximum of Y_t.
+    ``offset`` (B, H, W) float64 per-cell log units, ``valid_w`` (A, B, H, W) the move weights
+    (0/1 with the corner rule; the stay entry counts the invalid moves that stay put). The
+    differences of neighbouring offsets are bounded by the reward range, so E stays in float range
+    unless |r| is huge (then it overflows to inf, and the caller's range check refuses the map).
     """
-    y = w_live * sum_stencil(z_next, moves, corner, stay, +1)
+    H, W = offset.shape[-2:]
+    op = F.pad(offset, (1, 1, 1, 1))
+    diff = torch.stack([op[:, 1 + dr : 1 + dr + H, 1 + dc : 1 + dc + W] - offset for dr, dc in moves])
+    e = torch.exp(diff.to(valid_w.dtype))
+    return torch.where(valid_w > 0, valid_w * e, torch.zeros_like(e))
+
+
+def reverse_weights(weights, moves) -> torch.Tensor:
+    """E'_a(s') = E_a(s' - m_a): the edge weights indexed at the target (for the forward pass)."""
+    H, W = weights.shape[-2:]
+    wp = F.pad(weights, (1, 1, 1, 1))
+    return torch.stack(
+        [wp[i, :, 1 - dr : 1 - dr + H, 1 - dc : 1 - dc + W] for i, (dr, dc) in enumerate(moves)]
+    )
+
+
+def weighted_stencil(x, moves, weights, sign: int) -> torch.Tensor:
+    """out(s) = sum_a weights_a(s) x(s + sign * m_a); x padded once, accumulated in place."""
+    H, W = x.shape[-2:]
+    views = _views(F.pad(x, (1, 1, 1, 1)), moves, H, W, sign)
+    acc = views[0] * weights[0]
+    for i in range(1, len(moves)):
+        acc.addcmul_(views[i], weights[i])
+    return acc
+
+
+def z_value_step(z_next, w_live, goal_term, state_mask, moves, weights):
+    """One normalised backward step: Z_t / m_t, the per-map divisor m_t, each map's smallest Z_t.
+
+    Y_t(s) = w(s) sum_a E_a(s) Z_{t+1}(s + m_a) on live cells plus ``goal_term`` (the terminal
+    cells' exp(r(g)) in this step's units, or None); m_t is the per-map maximum of Y_t.
+    """
+    y = weighted_stencil(z_next, moves, weights, +1).mul_(w_live)
     if goal_term is not None:
         y = y + goal_term
     m = y.reshape(y.shape[0], -1).amax(1)
     m = torch.where(m > 0, m, torch.ones_like(m))
-    z = y / m.view(-1, 1, 1)
+    z = y.div_(m.view(-1, 1, 1))
     return z, m, z.masked_fill(~state_mask, 1.0).reshape(z.shape[0], -1).amin(1)
 
 
-def z_visit_step(d, z_t, z_next, w_live, scale, moves, corner_rev, stay):
-    """d_{t+1} = Z_{t+1} * sum over predecessors of d / S_t, with 1 / S_t = w / (Z_t * scale)."""
-    u = d * w_live / torch.where(z_t > 0, z_t * scale, torch.ones_like(z_t))
-    return z_next * sum_stencil(u, moves, corner_rev, stay, -1)
+def z_visit_step(d, z_t, z_next, w_live, norm, moves, rev_weights):
+    """d_{t+1}(s') = Z_{t+1}(s') sum_a E'_a(s') u(s' - m_a), u = d w / (Z_t m_t) (= d / S_t), with
+    E'_a(s') = E_a(s' - m_a) (:func:`reverse_weights`)."""
+    u = d * w_live / torch.where(z_t > 0, z_t * norm, torch.ones_like(z_t))
+    return weighted_stencil(u, moves, rev_weights, -1).mul_(z_next)
 
 
 _COMPILED: dict = {}

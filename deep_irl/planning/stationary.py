@@ -26,10 +26,12 @@ from __future__ import annotations
 
 import torch
 
+from deep_irl.planning.bellman import MDPLike, normalize_reward
+from deep_irl.planning.forward import policy_visitation
 from deep_irl.planning.objectives import demo_log_likelihood
-from deep_irl.planning.soft_vi import MDPLike, normalize_reward, soft_value_iteration
+from deep_irl.planning.soft_vi import soft_value_iteration
+from deep_irl.planning.starts import Starts
 from deep_irl.planning.trajectories import Trajectories
-from deep_irl.planning.visitation import Starts, policy_visitation
 
 
 def stationary_nll(
