@@ -195,7 +195,8 @@ def tables(results: list[dict], zero: dict, seeds: list[int], command: str) -> s
             cells = []
             for m in present:
                 vals = [r["metrics"]["test/evd"] for r in rows if r["demos"] == d and r["row"] == m]
-                cells.append(_ms(vals) if vals else "")
+                short = f" (n = {len(vals)})" if 0 < len(vals) < len(seeds) else ""
+                cells.append(_ms(vals) + short if vals else "")
             z = [zero[(world, s)] for s in seeds if (world, s) in zero]
             lines.append(f"| {d} | " + " | ".join(cells) + f" | {_ms(z) if z else ''} |")
         lines.append("")

@@ -111,7 +111,15 @@ def test_a_changed_learning_rate_is_applied_on_resume(run_copy):
 
 
 def test_resume_with_validation_and_best_stays_bit_identical(tmp_path):
-    common = ["experiment=objectworld", *TINY_RUN, "trainer.steps=6", "trainer.checkpoint_every=3"]
+    # A constant learning rate: the preset's cosine schedule is a function of trainer.steps, which
+    # the first half below changes (3 of 6), so its first steps would differ by design.
+    common = [
+        "experiment=objectworld",
+        *TINY_RUN,
+        "trainer.steps=6",
+        "trainer.checkpoint_every=3",
+        "trainer.lr_schedule=constant",
+    ]
     run(compose_config([*common, "trainer.eval_every=3"]), tmp_path / "full")
     run(compose_config([*common, "trainer.eval_every=3", "trainer.steps=3"]), tmp_path / "part")
     run(compose_config([*common, "trainer.eval_every=3", "trainer.resume=true"]), tmp_path / "part")

@@ -16,7 +16,7 @@ planner:
   gamma: 0.9
   align: start
 trainer:
-  steps: 150
+  steps: 300
   batch_maps: 8
   # 30% slip: sampled expert visitations are not any policy's, so the visitation-matching loss is
   # unbounded below for flexible models; the exact likelihood of the recorded actions is bounded.
