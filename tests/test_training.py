@@ -13,6 +13,7 @@ from omegaconf import OmegaConf, open_dict
 from safetensors.torch import load_file
 
 from deep_irl.app.common import CONF_DIR, instantiate_model, resolve_path
+from deep_irl.app.config import ConfigError
 from deep_irl.app.train import compose_config, run
 from deep_irl.data import load_dataset
 
@@ -106,6 +107,7 @@ def test_resume_continues_to_the_same_result(tmp_path):
         "trainer.image_every=0",
         "logger.enabled=false",
         "trainer.eval_train=false",
+        "trainer.lr_schedule=constant",  # cosine depends on trainer.steps, which the test changes
     ]
     full = make_cfg(tmp_path / "full", *common)
     train(full, tmp_path / "full")
@@ -134,7 +136,22 @@ def test_apprenticeship_baseline_runs_in_the_same_app(tmp_path):
         "trainer.algorithm=apprenticeship",
         "trainer.apprenticeship.iterations=3",
         "logger.enabled=false",
+        # whole trajectories: the world presets plan demonstrations as prefixes (align=start)
+        "planner.align=end",
+        "planner.horizon=demos",
+        "planner.gamma=null",
     )
+    with pytest.raises(ConfigError, match="planner.align=start"):
+        train(
+            make_cfg(
+                tmp_path / "p",
+                "experiment=objectworld",
+                "debug=fast",
+                "model=linear",
+                "trainer.algorithm=apprenticeship",
+            ),
+            tmp_path / "p",
+        )
     metrics, objs = train(cfg, tmp_path)
     assert "test/evd" in metrics and metrics["test/evd"] >= 0
     assert len(objs["history"]) >= 2
@@ -148,6 +165,9 @@ def test_apprenticeship_baseline_runs_in_the_same_app(tmp_path):
                 "model=cell_mlp",
                 "trainer.algorithm=apprenticeship",
                 "logger.enabled=false",
+                "planner.align=end",
+                "planner.horizon=demos",
+                "planner.gamma=null",
             ),
             tmp_path / "x",
         )

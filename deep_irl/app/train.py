@@ -139,6 +139,14 @@ def _run_locked(cfg: DictConfig, run_dir: Path, overrides: Sequence[str], job) -
     ckpt_dir = run_dir / "checkpoints"
     last_ckpt = ckpt_dir / "last.safetensors"
     best_ckpt = ckpt_dir / "best.safetensors"
+    if cfg.trainer.algorithm == "apprenticeship" and cfg.planner.get("align", "end") == "start":
+        # Measured: with prefixes the baseline stopped at its first iteration with a zero reward.
+        raise ConfigError(
+            "trainer.algorithm=apprenticeship matches the feature counts of whole trajectories, but "
+            "planner.align=start makes each demonstration a prefix of a longer planned one (the "
+            "ObjectWorld / BinaryWorld presets do); add planner.align=end planner.horizon=demos "
+            "planner.gamma=null"
+        )
     resolved = OmegaConf.to_container(cfg, resolve=True)
     provenance = {"overrides": list(overrides), "reproduce": reproduce_command(overrides)}
     resume = rundir.resume_mode(cfg.trainer.resume)
