@@ -12,6 +12,7 @@ import ast
 from pathlib import Path
 
 import deep_irl
+from deep_irl.testing.imports import find_cycle
 
 ROOT = Path(deep_irl.__file__).parent
 LAYERS = ["files", "mdp", "planning", "rewards", ("data", "io", "envs"), "training", "eval", "export", "app"]
@@ -85,33 +86,6 @@ def test_no_module_imports_a_layer_above_it():
             if lm is not None and ld > lm:
                 bad.append(f"{m} ({LAYERS[lm]}) imports {d} ({LAYERS[ld]})")
     assert not bad, "\n".join(sorted(bad))
-
-
-def find_cycle(graph: dict[str, set[str]]) -> list[str] | None:
-    """A cycle as [m0, m1, ..., m0] if the graph has one (depth-first search), else None."""
-    state: dict[str, int] = {}  # 1 on the stack, 2 done
-    stack: list[str] = []
-
-    def visit(m: str) -> list[str] | None:
-        state[m] = 1
-        stack.append(m)
-        for d in sorted(graph.get(m, ())):
-            if state.get(d) == 1:
-                return stack[stack.index(d) :] + [d]
-            if d not in state:
-                found = visit(d)
-                if found:
-                    return found
-        stack.pop()
-        state[m] = 2
-        return None
-
-    for m in sorted(graph):
-        if m not in state:
-            found = visit(m)
-            if found:
-                return found
-    return None
 
 
 def test_no_import_cycles_in_the_package():
