@@ -101,3 +101,26 @@ def test_refuses_what_it_does_not_cover():
         stationary_nll(mdp, torch.zeros(1, 3, 3), demos, torch.ones(1), gamma=1.0)
     with pytest.raises(ValueError, match="non-negative"):
         stationary_nll(mdp, torch.zeros(1, 3, 3), demos, -torch.ones(1), gamma=0.9)
+
+
+def test_the_likelihood_objective_trains_with_a_discounted_planner(tmp_path):
+    """planner.horizon=null + objective=likelihood takes the implicit gradient (no graph through
+    the fixed point): a short run descends and ends with finite held-out metrics."""
+    from deep_irl.app.train import compose_config, run
+
+    cfg = compose_config(
+        [
+            "experiment=objectworld",
+            "debug=fast",
+            "planner.horizon=null",
+            "planner.align=end",
+            "data.augment=none",
+            "trainer.steps=6",
+            "trainer.eval_train=false",
+            "logger.enabled=false",
+        ]
+    )
+    res = run(cfg, tmp_path)
+    losses = [row["loss"] for row in res.history]
+    assert len(losses) == 6 and all(np.isfinite(losses)) and losses[-1] < losses[0]
+    assert np.isfinite(res.metrics["test/evd"]) and np.isfinite(res.metrics["test/nll"])
