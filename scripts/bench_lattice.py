@@ -79,16 +79,22 @@ def run(args) -> dict:
     rows = []
     for variant in args.variants:
         compile_ = variant == "compile"
+        method = "log" if variant == "log" else "auto"
         if compile_:  # warm-up: compile once per shape, excluded
             soft_value_iteration(mdp, reward, horizon=2, compile=True)
 
-        def forward(compile_=compile_):
-            plan = soft_value_iteration(mdp, reward, horizon=T, compile=compile_)
+        def forward(compile_=compile_, method=method):
+            plan = soft_value_iteration(mdp, reward, horizon=T, compile=compile_, method=method)
+            forward.method = plan.method + (
+                f" ({plan.fallback.maps.numel()} maps replanned: {plan.fallback.method})"
+                if getattr(plan, "fallback", None) is not None
+                else ""
+            )
             return expected_visitation(plan, start)
 
-        def fwd_grad(compile_=compile_):
+        def fwd_grad(compile_=compile_, method=method):
             r = reward.clone().requires_grad_(True)
-            loss = maxent_loss(mdp, r, torch.zeros_like(r), start, horizon=T, compile=compile_)
+            loss = maxent_loss(mdp, r, torch.zeros_like(r), start, horizon=T, compile=compile_, method=method)
             loss.backward()
             return r.grad
 
@@ -104,6 +110,7 @@ def run(args) -> dict:
         rows.append(
             {
                 "variant": variant,
+                "method": forward.method,
                 "forward_s": times["forward"],
                 "fwd_grad_s": times["fwd_grad"],
                 "grad_over_forward": times["fwd_grad"] / times["forward"],
@@ -138,7 +145,14 @@ def main(argv=None) -> int:
     ap.add_argument("--horizon", type=int, default=256)
     ap.add_argument("--reps", type=int, default=1)
     ap.add_argument("--threads", type=int, default=torch.get_num_threads())
-    ap.add_argument("--variants", nargs="+", default=["eager"], choices=["eager", "compile"])
+    ap.add_argument(
+        "--variants",
+        nargs="+",
+        default=["eager"],
+        choices=["eager", "log", "compile"],
+        help="eager: the default planner (partition form); log: log space forced (the recursion "
+        "used before the partition form covered lattices); compile: eager with torch.compile",
+    )
     ap.add_argument("--json", help="write the result here")
     args = ap.parse_args(argv)
     res = run(args)
@@ -148,11 +162,11 @@ def main(argv=None) -> int:
         f"{c['q_values_per_step']:,} Q-values per step; exp {res['exp_per_s'] / 1e9:.2f} G/s "
         f"({res['threads']} threads, load {res['load_average'][0]:.1f}); bound {res['rows'][0]['bound_s']:.3f} s"
     )
-    print("| variant | forward s | fwd + grad s | grad / fwd | bound s | forward / bound |")
-    print("|---|---|---|---|---|---|")
+    print("| variant | method | forward s | fwd + grad s | grad / fwd | bound s | forward / bound |")
+    print("|---|---|---|---|---|---|---|")
     for r in res["rows"]:
         print(
-            f"| {r['variant']} | {r['forward_s']:.3f} | {r['fwd_grad_s']:.3f} | {r['grad_over_forward']:.2f} | "
+            f"| {r['variant']} | {r['method']} | {r['forward_s']:.3f} | {r['fwd_grad_s']:.3f} | {r['grad_over_forward']:.2f} | "
             f"{r['bound_s']:.3f} | {r['forward_over_bound']:.1f} |"
         )
     if args.json:

@@ -95,7 +95,7 @@ def test_grid_planner_matches_dense_reference(connectivity, invalid, slip, goals
 
 
 @pytest.mark.parametrize("outcomes", [1, 3])
-@pytest.mark.parametrize("horizon", [5, None])
+@pytest.mark.parametrize("horizon", [5, 19, None])
 @pytest.mark.parametrize("sa", [False, True])
 def test_lattice_planner_matches_dense_reference(outcomes, horizon, sa):
     rng = np.random.default_rng(outcomes * 100 + (horizon or 0) + sa)
@@ -110,9 +110,12 @@ def test_lattice_planner_matches_dense_reference(outcomes, horizon, sa):
     reward = rng.normal(size=(3, 8) if sa else 8)
     start = rng.random(8)
     start /= start.sum()
-    methods = ["log"] + (["partition"] if horizon and outcomes == 1 and not sa else [])
+    # The partition form covers deterministic tables with state and state-action rewards; at
+    # horizon 19 its per-state offsets are renewed twice (every partition.BLOCK = 8 steps).
+    methods = ["log"] + (["partition"] if horizon and outcomes == 1 else [])
     for method in methods:
-        _compare(mdp, dense, reward, horizon, None if horizon else 0.8, start, method)
+        plan = _compare(mdp, dense, reward, horizon, None if horizon else 0.8, start, method)
+        assert plan.method == method
 
 
 @pytest.mark.parametrize("method", ["log", "partition"])

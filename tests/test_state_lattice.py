@@ -68,7 +68,7 @@ CASES = [
     (goals, sa, horizon, stay)
     for goals in ("none", "poses", "cells")
     for sa in (False, True)
-    for horizon in (6, None)
+    for horizon in (6, 19, None)
     for stay in (False, True)
     if not (stay and goals == "cells")
 ]
@@ -87,6 +87,9 @@ def test_state_lattice_matches_dense_reference(goals, sa, horizon, stay):
     reward = torch.from_numpy(reward_np).unsqueeze(0)
     gamma = None if horizon else 0.7
     plan = soft_value_iteration(mdp, reward, horizon=horizon, gamma=gamma, tol=1e-14)
+    # Finite horizon: the partition form (one fused multiply-add per primitive; at T = 19 its
+    # per-state offsets are renewed twice); discounted: log space.
+    assert plan.method == ("partition" if horizon else "log")
     flat_r = reward_np.reshape(A, S) if sa else reward_np.reshape(S)
     V, LP = dense_soft_vi(dense, flat_r, horizon, 1.0 if horizon else gamma, tol=1e-14)
     assert np.abs(plan.values.numpy().reshape(V.shape) - V).max() < TOL
@@ -176,6 +179,54 @@ def test_operators_are_adjoint_and_successors_agree_with_expect():
     nxt, prob = mdp.successors_at(torch.zeros_like(states), states)
     ev = mdp.expect(v).reshape(mdp.n_actions, -1)[:, states].T
     assert torch.allclose((prob * v.reshape(-1)[nxt]).sum(-1), ev, atol=1e-12)
+
+
+@pytest.mark.parametrize("stay", [False, True])
+def test_fused_operators_agree_with_expect_and_push(stay):
+    """expect_sum / push_weighted / accumulate_successor / scale_by_successor (the partition
+    form's per-primitive multiply-adds) equal their (B, A, K, H, W) definitions via expect/push."""
+    rng, mdp, _ = _problem(7, "poses", stay)
+    A = mdp.n_actions
+    v = torch.from_numpy(rng.random((1, *mdp.state_shape)))
+    u = torch.from_numpy(rng.random((1, *mdp.state_shape)))
+    w = torch.from_numpy(rng.random((1, A, *mdp.state_shape))) * mdp.available
+    assert torch.allclose(mdp.expect_sum(v, w), (w * mdp.expect(v)).sum(1), atol=1e-12)
+    assert torch.allclose(mdp.expect_sum(mdp.pad_states(v), w, padded=True), (w * mdp.expect(v)).sum(1))
+    assert torch.allclose(mdp.push_weighted(u, w), mdp.push(w * u.unsqueeze(1)), atol=1e-12)
+    buf = mdp.pad_states(torch.full_like(u, 7.0))  # a reused buffer: zeroed first
+    assert torch.allclose(mdp.push_weighted(u, w, out=buf), mdp.push(w * u.unsqueeze(1)), atol=1e-12)
+    acc = torch.ones_like(w)
+    mdp.accumulate_successor(acc, u, v)
+    avail = mdp.available
+    assert torch.allclose(acc[avail], (1 + u.unsqueeze(1) * mdp.expect(v))[avail], atol=1e-12)
+    scaled = mdp.scale_by_successor(w.clone(), v, u)
+    assert torch.allclose(scaled, w * mdp.expect(v) * u.unsqueeze(1), atol=1e-12)
+
+
+@pytest.mark.parametrize("sa", [False, True])
+def test_float32_partition_form_agrees_with_log_space_over_long_horizons(sa):
+    """T = 60 (7 renewals of the per-state offsets), goals and walls, float32: the partition form
+    holds every map in range (no fallback) and agrees with log space."""
+    rng = np.random.default_rng(21)
+    maps = torch.from_numpy(np.stack([_map(rng) for _ in range(3)]))
+    goals = torch.zeros(3, H, W, dtype=torch.bool)
+    goals[1, 3, 3] = True
+    mdp = StateLatticeMDP(maps, PRIMS, goal_cells=goals)
+    shape = (3, mdp.n_actions, *mdp.state_shape) if sa else (3, *mdp.state_shape)
+    R = -(0.1 + 2.0 * torch.rand(shape, generator=torch.Generator().manual_seed(3)))
+    start = mdp.state_mask.float() / mdp.state_mask.sum((1, 2, 3), keepdim=True)
+    fast = soft_value_iteration(mdp, R, horizon=60)
+    slow = soft_value_iteration(mdp, R, horizon=60, method="log")
+    assert fast.method == "partition" and fast.fallback is None
+    for t in (0, 7, 30, 59):
+        assert torch.allclose(fast.state_values(t), slow.state_values(t), rtol=1e-5, atol=1e-3), t
+    for per_action in (False, True):
+        d_fast = expected_visitation(fast, start, per_action=per_action)
+        d_slow = expected_visitation(slow, start, per_action=per_action)
+        assert torch.allclose(d_fast, d_slow, atol=2e-4), per_action
+    # Maps without goals: one unit of start mass is somewhere at each of the 60 steps.
+    d = expected_visitation(fast, start)
+    assert torch.allclose(d[[0, 2]].sum((1, 2, 3)), torch.tensor([60.0, 60.0]), rtol=1e-5)
 
 
 def test_batch_select_and_padding():

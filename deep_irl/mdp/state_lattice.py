@@ -246,6 +246,95 @@ class StateLatticeMDP:
             out = out + m[:, -1]
         return out
 
+    # ------------------------------------------------------------------ fused weighted operators
+    @property
+    def margin(self) -> int:
+        """Cells of padding :meth:`pad_states` adds on each side (the primitives' reach)."""
+        return self._margin
+
+    def pad_states(self, x: torch.Tensor, value: float = 0.0) -> torch.Tensor:
+        """(..., H, W) -> (..., H + 2 margin, W + 2 margin), ``value`` off the map."""
+        return self._pad(x, value)
+
+    def expect_sum(
+        self,
+        values: torch.Tensor,
+        weights: torch.Tensor,
+        *,
+        out: torch.Tensor | None = None,
+        padded: bool = False,
+    ) -> torch.Tensor:
+        """sum_a weights(s, a) * values(end pose of a) as (B, K, H, W): ``(weights * expect(values)).sum(1)``
+        without the (B, A, K, H, W) product, one fused multiply-add per primitive.
+
+        ``weights`` (B, A, K, H, W) must be 0 where an action is unavailable (the partition form's
+        edge weights are), since unavailable entries read whatever lies at the shifted position.
+        ``padded``: ``values`` is already :meth:`pad_states`-padded with zeros (saves a copy per
+        call); ``out``: write the result there.
+        """
+        xp = values if padded else self._pad(values, 0.0)
+        x = self._view(xp, 0, 0)
+        if out is None:
+            out = x.new_empty(x.shape)
+        started = [False] * self.n_headings
+        for k, a, _, k_end, dr, dc in self._moves:
+            src = self._view(xp[:, k_end], dr, dc)
+            if started[k]:
+                out[:, k].addcmul_(weights[:, a, k], src)
+            else:
+                torch.mul(weights[:, a, k], src, out=out[:, k])
+                started[k] = True
+        for k in range(self.n_headings):
+            if not started[k]:
+                out[:, k].zero_()
+        if self.stay:
+            out.addcmul_(weights[:, -1], x)
+        return out
+
+    def push_weighted(
+        self, mass: torch.Tensor, weights: torch.Tensor, *, out: torch.Tensor | None = None
+    ) -> torch.Tensor:
+        """The adjoint of :meth:`expect_sum`: ``push(weights * mass[:, None])`` for a state mass
+        (B, K, H, W), one fused multiply-add per primitive into the end poses (same ``weights``
+        rule). ``out``: a padded (B, K, H + 2 margin, W + 2 margin) buffer to accumulate in (it is
+        zeroed first); the result is its interior view."""
+        if out is None:
+            out = self._pad(torch.zeros_like(mass), 0.0)
+        else:
+            out.zero_()
+        for k, a, _, k_end, dr, dc in self._moves:
+            self._view(out[:, k_end], dr, dc).addcmul_(weights[:, a, k], mass[:, k])
+        res = self._view(out, 0, 0)
+        if self.stay:
+            res.addcmul_(weights[:, -1], mass)
+        return res
+
+    def accumulate_successor(
+        self, acc: torch.Tensor, mass: torch.Tensor, values: torch.Tensor, *, padded: bool = False
+    ) -> torch.Tensor:
+        """In place: acc(s, a) += mass(s) * values(end pose of a) for (B, A, K, H, W) ``acc`` and
+        (B, K, H, W) ``mass`` and ``values`` (``padded`` as in :meth:`expect_sum`); entries of
+        unavailable actions are meaningless (multiply by weights that are 0 there)."""
+        vp = values if padded else self._pad(values, 0.0)
+        for k, a, _, k_end, dr, dc in self._moves:
+            acc[:, a, k].addcmul_(mass[:, k], self._view(vp[:, k_end], dr, dc))
+        if self.stay:
+            acc[:, -1].addcmul_(mass, self._view(vp, 0, 0))
+        return acc
+
+    def scale_by_successor(
+        self, weights: torch.Tensor, num: torch.Tensor, den: torch.Tensor, *, padded: bool = False
+    ) -> torch.Tensor:
+        """In place: weights(s, a) *= num(end pose of a) * den(s), for (B, A, K, H, W) weights
+        and (B, K, H, W) ``num`` (``padded`` as in :meth:`expect_sum`) and ``den``. The partition
+        form renews its edge weights this way when it changes per-state units (no exp)."""
+        npad = num if padded else self._pad(num, 0.0)
+        for k, a, _, k_end, dr, dc in self._moves:
+            weights[:, a, k].mul_(self._view(npad[:, k_end], dr, dc)).mul_(den[:, k])
+        if self.stay:
+            weights[:, -1].mul_(self._view(npad, 0, 0)).mul_(den)
+        return weights
+
     # ------------------------------------------------------------------ sparse access
     def flat_index(self, k: torch.Tensor, r: torch.Tensor, c: torch.Tensor) -> torch.Tensor:
         """Flat state index (k * H + r) * W + c."""

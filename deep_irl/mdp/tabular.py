@@ -186,6 +186,44 @@ class TabularMDP:
         out = torch.zeros(B, S, dtype=mass.dtype, device=mass.device)
         return out.scatter_add(1, self._next.view(B, -1), m.reshape(B, -1))
 
+    # ------------------------------------------------------------------ fused weighted operators
+    # The same interface as StateLatticeMDP's (a table needs no padding: margin 0).
+    margin = 0
+
+    def pad_states(self, x: torch.Tensor, value: float = 0.0) -> torch.Tensor:
+        """No padding for a table: ``x`` itself."""
+        return x
+
+    def expect_sum(
+        self,
+        values: torch.Tensor,
+        weights: torch.Tensor,
+        *,
+        out: torch.Tensor | None = None,
+        padded: bool = False,
+    ) -> torch.Tensor:
+        """sum_a weights(s, a) E[V(s') | s, a] as (B, S), for weights (B, A, S) (0 where unavailable)."""
+        return torch.sum(weights * self.expect(values), 1, out=out)
+
+    def push_weighted(
+        self, mass: torch.Tensor, weights: torch.Tensor, *, out: torch.Tensor | None = None
+    ) -> torch.Tensor:
+        """The adjoint of :meth:`expect_sum`: ``push(weights * mass[:, None])`` for a state mass (B, S)."""
+        res = self.push(weights * mass.unsqueeze(1))
+        return res if out is None else out.copy_(res)
+
+    def accumulate_successor(
+        self, acc: torch.Tensor, mass: torch.Tensor, values: torch.Tensor, *, padded: bool = False
+    ) -> torch.Tensor:
+        """In place: acc(s, a) += mass(s) * E[values(s') | s, a]."""
+        return acc.add_(mass.unsqueeze(1) * self.expect(values))
+
+    def scale_by_successor(
+        self, weights: torch.Tensor, num: torch.Tensor, den: torch.Tensor, *, padded: bool = False
+    ) -> torch.Tensor:
+        """In place: weights(s, a) *= E[num(s') | s, a] * den(s) (deterministic tables: num(next))."""
+        return weights.mul_(self.expect(num)).mul_(den.unsqueeze(1))
+
     # ------------------------------------------------------------------ sparse access
     def successors_at(self, batch: torch.Tensor, state: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """The possible next states of each action at (batch, state) and their probabilities.

@@ -3,7 +3,9 @@
     d_0 = start_0,   d_{t+1} = step_t(d_t) + start_{t+1},   D = sum_{t<T} d_t,   D(s, a) = sum_t m_t(s, a)
 
 ``step(t, d, need_next) -> (d_next, m)``: d_next the mass one step later (None when not
-needed), m the state-action mass d_t(s) pi_t(a|s) of live states (None unless asked for).
+needed), m the state-action mass d_t(s) pi_t(a|s) of live states (None unless asked for; a
+finite-horizon step may also return None and hand over several steps' mass later, by the last
+step at the latest).
 Finite horizon: start entries enter at their step. Discounted (``horizon`` None, t is None):
 d_t carries gamma^t and the loop stops when the remaining mass is below ``tol``.
 """
@@ -53,7 +55,7 @@ def forward(
         if last and not per_action:
             break
         nxt, m = step(t, d, not last)
-        if per_action:
+        if per_action and m is not None:  # a step may hand over the mass of several steps at once
             total_sa = m if total_sa is None else total_sa + m
         if not last:
             d = nxt

@@ -11,8 +11,8 @@ and ``values`` is (T + 1, B, *state). Discounted: the fixed point V = T(V), ``va
 state-action reward r(s, a) when a is taken in s (so never in a terminal state).
 
 :func:`soft_value_iteration` checks its inputs once and picks the recursion: the partition form
-(:mod:`deep_irl.planning.partition`, deterministic finite-horizon grids without an autograd
-graph) or log space (:mod:`deep_irl.planning.log_space`, always right); maps the partition form
+(:mod:`deep_irl.planning.partition`, deterministic finite-horizon MDPs with gamma = 1, without an
+autograd graph; on grids only for state rewards) or log space (:mod:`deep_irl.planning.log_space`, always right); maps the partition form
 cannot hold in float range are replanned alone and recorded in the plan's ``fallback``.
 """
 
@@ -62,8 +62,8 @@ def soft_value_iteration(
             dtype's resolution, :mod:`deep_irl.planning.fixed_point`). A warning
             (:class:`ConvergenceWarning`) says when ``max_iter`` ran out first.
         method: ``"log"`` (log space, differentiable by autograd), ``"partition"`` (the
-            rescaled partition-function form; deterministic finite-horizon grids with a state
-            reward, maps out of float range replanned alone) or ``"auto"`` (partition when it
+            rescaled partition-function form; deterministic finite-horizon MDPs with gamma = 1,
+            state rewards on grids, any reward on lattices; maps out of float range replanned alone) or ``"auto"`` (partition when it
             applies and no gradient is being recorded, else log).
         compile: run the per-step kernels through ``torch.compile`` (worth it for large maps;
             the first call per shape pays a warm-up of seconds).
