@@ -5,7 +5,8 @@
 ``step(t, d, need_next) -> (d_next, m)``: d_next the mass one step later (None when not
 needed), m the state-action mass d_t(s) pi_t(a|s) of live states (None unless asked for; a
 finite-horizon step may also return None and hand over several steps' mass later, by the last
-step at the latest).
+step at the latest). The loop keeps no reference to ``d`` after the next step, so a step may
+write d_next into one of two buffers it alternates.
 Finite horizon: start entries enter at their step. Discounted (``horizon`` None, t is None):
 d_t carries gamma^t and the loop stops when the remaining mass is below ``tol``.
 """
@@ -50,7 +51,7 @@ def forward(
     for t in range(horizon):
         if t > 0 and t in times:
             d = d + starts.to_dense(mdp, dtype, time=t)
-        total = total + d
+        total = total + d if d.requires_grad else total.add_(d)  # in place unless autograd tracks d
         last = t == horizon - 1
         if last and not per_action:
             break

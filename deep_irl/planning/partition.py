@@ -376,17 +376,18 @@ def _visitation_successors(plan: PartitionPlan, starts: Starts, per_action: bool
     # Per action: m_t(s, a) = u_t(s) W_a(s) Z_{t+1}(next_a(s)); W is constant within a block, so
     # sum u_t(s) Z_{t+1}(next_a(s)) over the block's steps and weight the sum once at its end.
     acc = torch.zeros_like(weights) if per_action else None
+    total_sa = torch.zeros_like(weights) if per_action else None
+    d_bufs = [torch.empty_like(zhat[0]), torch.empty_like(zhat[0])]  # d_next, alternately
 
     def flush():
-        m = acc * weights
+        total_sa.addcmul_(acc, weights)
         acc.zero_()
-        return m
 
     def step(t, d, need_next):
         m = None
         if t > 0 and z.block_of_step[t] != z.block_of_step[t - 1]:
             if per_action:
-                m = flush()
+                flush()
             # Step t - 1 opened block block_of_step[t - 1] by absorbing zhat[t]: undo it.
             _interior(mdp, inv).copy_(_inverse(zhat[t]))
             mdp.scale_by_successor(weights, inv, zhat[t], padded=True)
@@ -398,8 +399,12 @@ def _visitation_successors(plan: PartitionPlan, starts: Starts, per_action: bool
         if per_action:
             mdp.accumulate_successor(acc, u, z_next, padded=True)
             if t == plan.horizon - 1:
-                m = flush() if m is None else m + flush()
-        d_next = mdp.push_weighted(u, weights, out=buf).mul(_interior(mdp, z_next)) if need_next else None
+                flush()
+                m = total_sa
+        d_next = None
+        if need_next:
+            pushed = mdp.push_weighted(u, weights, out=buf)
+            d_next = torch.mul(pushed, _interior(mdp, z_next), out=d_bufs[t % 2])
         return d_next, m
 
     return forward(mdp, starts, dtype, plan.horizon, step, per_action=per_action)
