@@ -30,8 +30,9 @@ def check_reward(mdp, reward: torch.Tensor) -> None:
             f"map {b} of the batch has no passable cell (all obstacles): there is nothing to plan; "
             "drop the map or fix its passable mask"
         )
-    if bool(torch.isfinite(reward.sum())):
-        return  # every entry is finite (one pass; a NaN or inf anywhere makes the sum non-finite)
+    with torch.no_grad():
+        if bool(torch.isfinite(reward.sum())):
+            return  # every entry is finite (one pass; a NaN or inf anywhere makes the sum non-finite)
     state_reward = reward.ndim == len(mdp.state_shape) + 1
     if state_reward:
         used = mdp.state_mask
