@@ -3,7 +3,10 @@
 One dataset per style, ``<out>/highway_<style>.npz`` (deep_irl.envs.demos.collect_style; the
 mapping from a driver's behaviour to meta-actions is deep_irl.envs.drivers.meta_action, docs in
 docs/highway.md). Training seeds start at 0; evaluation seeds (100000, ...) are never collected
-here. The defaults are the full protocol (67 episodes per density x 3 densities = 201 per style):
+here. The ego's meta-actions track ``--target-speeds`` (default
+deep_irl.envs.demos.DRIVER_TARGET_SPEEDS, 10/15/20/25/30 m/s, which experiment=highway_drivers
+expects; recorded as meta.target_speeds). The defaults are the full protocol (67 episodes per
+density x 3 densities = 201 per style):
 
     OMP_NUM_THREADS=1 python scripts/collect_drivers.py
     OMP_NUM_THREADS=1 python scripts/collect_drivers.py --episodes 10 --workers 2   # the shipped files
@@ -20,10 +23,12 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def one(style: str, densities: list[float], episodes: int, seed: int, out: str) -> dict:
+def one(style: str, densities: list[float], episodes: int, seed: int, out: str, speeds: list[float]) -> dict:
     from deep_irl.envs.demos import collect_style
 
-    ds, summary = collect_style(style, densities, episodes, seed, progress=lambda m: print(m, flush=True))
+    ds, summary = collect_style(
+        style, densities, episodes, seed, progress=lambda m: print(m, flush=True), target_speeds=speeds
+    )
     ds.validate()
     path = Path(out) / f"highway_{style}.npz"
     ds.save(path)
@@ -41,9 +46,18 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", default=str(ROOT / "deep_irl" / "datasets"))
     ap.add_argument("--workers", type=int, default=1)
+    from deep_irl.envs.demos import DRIVER_TARGET_SPEEDS
+
+    ap.add_argument(
+        "--target-speeds",
+        nargs="+",
+        type=float,
+        default=list(DRIVER_TARGET_SPEEDS),
+        help="m/s, the ego's DiscreteMetaAction target speeds (the lattice's speed layers)",
+    )
     args = ap.parse_args(argv)
     Path(args.out).mkdir(parents=True, exist_ok=True)
-    jobs = [(s, args.densities, args.episodes, args.seed, args.out) for s in args.styles]
+    jobs = [(s, args.densities, args.episodes, args.seed, args.out, args.target_speeds) for s in args.styles]
     if args.workers > 1:
         with ProcessPoolExecutor(args.workers) as pool:
             summaries = list(pool.map(one, *zip(*jobs, strict=True)))

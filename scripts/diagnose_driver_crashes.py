@@ -21,10 +21,17 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--episodes", type=int, default=6)
     ap.add_argument("--density", type=float, default=1.5)
     ap.add_argument("--runs-dir", default=str(ROOT / "outputs" / "benchmarks"))
+    ap.add_argument(
+        "--target-speeds",
+        nargs="+",
+        type=float,
+        default=None,
+        help="m/s, the ego's target speeds (default: deep_irl.envs.demos.DRIVER_TARGET_SPEEDS, as the data)",
+    )
     args = ap.parse_args(argv)
 
     from deep_irl.app.common import load_trained
-    from deep_irl.envs.demos import EVAL_SEEDS_START, style_settings
+    from deep_irl.envs.demos import EVAL_SEEDS_START, style_settings, target_speeds_of
     from deep_irl.envs.driving import LatticePlanner, run_episode
     from deep_irl.envs.highway import DRIVER_FEATURE_NAMES, make_env
     from deep_irl.envs.traffic import lane_neighbours
@@ -33,7 +40,11 @@ def main(argv: list[str] | None = None) -> None:
     names = list(DRIVER_FEATURE_NAMES)
     run = Path(args.runs_dir) / f"highway_drivers_{args.style}_s{args.seed}"
     model, _ = load_trained(run, len(names), feature_names=names)
-    settings = style_settings(args.density)
+    settings = (
+        style_settings(args.density)
+        if args.target_speeds is None
+        else style_settings(args.density, target_speeds=args.target_speeds)
+    )
     policy = LatticePlanner(reward_fn(model), settings)
     env = make_env(settings)
     out = []
@@ -63,9 +74,13 @@ def main(argv: list[str] | None = None) -> None:
         print(json.dumps(last), flush=True)
     env.close()
     c = [o for o in out if o["crashed"]]
+    speeds = list(target_speeds_of(settings.config))
+    top = len(speeds) - 1
     print(
-        f"{args.style}: {len(c)} of {len(out)} crashed; at the last decision before a crash: at the lowest target "
-        f"speed {sum(o['speed_index'] == 0 for o in c)}, at the top one {sum(o['speed_index'] == 2 for o in c)}, "
+        f"{args.style} (target speeds {speeds}): {len(c)} of {len(out)} crashed; at the last decision before a "
+        f"crash: at the lowest target speed {sum(o['speed_index'] == 0 for o in c)}, at the top one "
+        f"{sum(o['speed_index'] == top for o in c)}, "
+        f"at a target below 20 m/s {sum(speeds[o['speed_index']] < 20 for o in c)}, "
         f"leader slower than 20 m/s {sum(o['lead_gap'] is not None and o['lead_speed'] < 20 for o in c)}; "
         f"hit the vehicle ahead {sum(o.get('hit_ahead', False) for o in c)}"
     )

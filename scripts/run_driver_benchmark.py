@@ -117,10 +117,31 @@ class ClassifierPolicy:
         return int(predict_actions(self.model, x, av)[0])
 
 
+def check_run_speeds(rd: Path) -> None:
+    """A trained run in the runs dir must have been trained with the current target speeds (the
+    benchmark reuses runs it finds): refuse one from an earlier setting."""
+    from omegaconf import OmegaConf
+
+    from deep_irl.envs.demos import DRIVER_TARGET_SPEEDS
+
+    cfg_path = rd / "config.yaml"
+    if not cfg_path.exists():
+        return
+    have = OmegaConf.load(cfg_path).data.get("target_speeds")
+    if have is None or [float(v) for v in have] != list(DRIVER_TARGET_SPEEDS):
+        raise SystemExit(
+            f"{rd} was trained with data.target_speeds={have} (null: before the setting existed, "
+            f"20/25/30 m/s), not {list(DRIVER_TARGET_SPEEDS)}: use a fresh --runs-dir"
+        )
+
+
 def cell_path(job: dict) -> Path:
     """Where a driven cell is cached (a rerun with the same settings reads it instead of driving)."""
     style = job["style"] or "shared"
-    key = f"d{job['density']}_{job['kind']}_{style}_s{job['seed']}_n{job['episodes']}_m{job['max_steps']}"
+    from deep_irl.envs.demos import style_settings, target_speeds_of
+
+    speeds = "-".join(f"{v:g}" for v in target_speeds_of(style_settings(job["density"]).config))
+    key = f"d{job['density']}_{job['kind']}_{style}_s{job['seed']}_n{job['episodes']}_m{job['max_steps']}_v{speeds}"
     return Path(job["runs_dir"]) / "cells" / f"{key}.pkl"
 
 
@@ -223,11 +244,17 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument(
         "--render", action="store_true", help="only rebuild the doc from <out>/highway_drivers.json"
     )
+    ap.add_argument(
+        "--before",
+        default=None,
+        help="a highway_drivers.json of an earlier run: the doc gets a before/after section against it",
+    )
     args = ap.parse_args(argv)
     out = Path(args.out)
+    before = json.loads(Path(args.before).read_text()) if args.before else None
     if args.render:
         (out / "highway_results.md").write_text(
-            render(json.loads((out / "highway_drivers.json").read_text()))
+            render(json.loads((out / "highway_drivers.json").read_text()), before)
         )
         return
     eps = dict(
@@ -241,6 +268,7 @@ def main(argv: list[str] | None = None) -> None:
     for style in args.styles:
         for seed in args.seeds:
             rd = run_dir(args, style, seed)
+            check_run_speeds(rd)
             if not (rd / "metrics.json").exists() and not args.cached_only:
                 sh(
                     [
@@ -262,8 +290,8 @@ def main(argv: list[str] | None = None) -> None:
             jobs.append({**base, "kind": "expert", "style": style, "seed": 0})
         for kind in ("speed_risk", "idle", "random"):
             jobs.append({**base, "kind": kind, "style": None, "seed": 0})
-        for style in args.styles:
-            for seed in args.seeds:
+        for seed in args.seeds:  # seed-major: a run cut short still has every style's first seeds
+            for style in args.styles:
                 jobs += [{**base, "kind": k, "style": style, "seed": seed} for k in ("learned", "bc")]
     if args.cached_only:
         import pickle
@@ -298,8 +326,11 @@ def main(argv: list[str] | None = None) -> None:
             )
             rows.append(row)
     ranking = style_ranking(args, [lat for e in experts.values() for lat in e["expert_lattices"]])
+    from deep_irl.envs.demos import style_settings, target_speeds_of
+
     doc = {
         "args": vars(args),
+        "target_speeds": list(target_speeds_of(style_settings(1.0).config)),
         "episodes": {str(k): v for k, v in eps.items()},
         "rows": rows,
         "ranking": ranking,
@@ -307,8 +338,8 @@ def main(argv: list[str] | None = None) -> None:
     }
     out.mkdir(parents=True, exist_ok=True)
     (out / "highway_drivers.json").write_text(json.dumps(doc, indent=1))
-    (out / "highway_results.md").write_text(render(doc))
-    print(render(doc))
+    (out / "highway_results.md").write_text(render(doc, before))
+    print(render(doc, before))
 
 
 def style_ranking(args, lattices) -> dict:
@@ -355,7 +386,7 @@ def cell(rows, style, density, kind):
     return [r for r in rows if r["style"] == style and r["density"] == density and r["kind"] == kind]
 
 
-def render(doc: dict) -> str:
+def render(doc: dict, before: dict | None = None) -> str:
     a, rows = doc["args"], doc["rows"]
     eps = doc["episodes"]
     cmd = "python scripts/run_driver_benchmark.py"
@@ -368,7 +399,8 @@ def render(doc: dict) -> str:
     lines = [
         "# Highway: rewards learned from highway-env's own drivers, in traffic never seen",
         "",
-        f"Made by `{cmd}` (its last invocation {doc['wall_s'] / 60:.0f} min on 2 shared cores; cells driven by "
+        f"Made by `{cmd}` (its last invocation {doc['wall_s'] / 60:.0f} min with {a['workers']} worker(s) on a "
+        "2-core machine shared with other jobs; cells driven by "
         "earlier invocations with the same settings are reused from `<runs-dir>/cells`); the data by "
         "`python scripts/collect_drivers.py` (docs/highway.md). Styles: highway-env's `IDMVehicle`, "
         "`AggressiveVehicle`, `DefensiveVehicle` driving the ego, and the lattice VI expert (`vi`). "
@@ -409,6 +441,8 @@ def render(doc: dict) -> str:
                 )
             lines.append("")
     lines += targets(doc)
+    if before is not None:
+        lines += compare_lines(before, doc)
     lines += ranking_lines(doc)
     notes = ROOT / "docs" / "highway_results_notes.md"
     if notes.exists():  # the reading of the numbers, written after a run (kept across --render)
@@ -442,6 +476,48 @@ def targets(doc: dict) -> list[str]:
             f"{ok(lc[0] < lc[1] and lc[0] < lc[2])}: abs. diff. {lc[0]:.2f} vs {lc[1]:.2f} / {lc[2]:.2f} (expert {lc_e:.2f}) | "
             f"{ok(ag >= 0.85)}: {ag:.2f} |"
         )
+    return lines + [""]
+
+
+def compare_lines(before: dict, after: dict) -> list[str]:
+    """Before -> after, per style, density and policy: the mean over training seeds of each
+    measure, from two benchmark JSONs (the cells both hold)."""
+
+    def mean(rows, style, d, kind, key):
+        c = cell(rows, style, d, kind)
+        v = [r[key] for r in c if r.get(key) is not None and np.isfinite(r[key])]
+        return float(np.mean(v)) if v else float("nan")
+
+    measures = [
+        ("crash_rate", "crash", "{:.2f}"),
+        ("mean_speed", "speed", "{:.1f}"),
+        ("lane_changes_per_km", "lc/km", "{:.2f}"),
+        ("headway_w1", "W1 hw", "{:.2f}"),
+        ("mean_headway", "headway", "{:.2f}"),
+        ("agreement", "agree", "{:.2f}"),
+    ]
+    lines = [
+        "## Before / after: lattice target speeds",
+        "",
+        f"Before: target speeds {before.get('target_speeds', [20.0, 25.0, 30.0])} m/s; after: "
+        f"{after.get('target_speeds')} m/s (same seeds, episodes and training settings). Each entry: "
+        "before → after, mean over training seeds for learned and BC.",
+        "",
+        "| style | density | policy | " + " | ".join(m[1] for m in measures) + " |",
+        "|---|---|---|" + "---|" * len(measures),
+    ]
+    a = after["args"]
+    for style in a["styles"]:
+        for d in sorted(a["densities"], reverse=True):
+            for kind, label in POLICIES:
+                if not cell(after["rows"], style, d, kind) or not cell(before["rows"], style, d, kind):
+                    continue
+                vals = [
+                    f"{fmt.format(mean(before['rows'], style, d, kind, k))} → "
+                    f"{fmt.format(mean(after['rows'], style, d, kind, k))}"
+                    for k, _, fmt in measures
+                ]
+                lines.append(f"| {style} | {d} | {label} | " + " | ".join(vals) + " |")
     return lines + [""]
 
 

@@ -11,7 +11,13 @@ pytest.importorskip("highway_env")
 from highway_env.vehicle.kinematics import Vehicle  # noqa: E402
 
 from deep_irl.envs import EXPERT_SETTINGS, build_lattice, make_env  # noqa: E402
-from deep_irl.envs.demos import collect_style, drive_style, style_settings  # noqa: E402
+from deep_irl.envs.demos import (  # noqa: E402
+    DRIVER_TARGET_SPEEDS,
+    collect_style,
+    drive_style,
+    style_settings,
+    target_speeds_of,
+)
 from deep_irl.envs.drivers import (  # noqa: E402
     EgoSnapshot,
     MappedDecision,
@@ -116,6 +122,52 @@ def test_traffic_features_of_a_leader():
     env.close()
 
 
+# ---------------------------------------------------------------------- target speeds
+def test_driver_settings_give_the_lattice_the_lower_target_speeds():
+    """style_settings sets the ego's DiscreteMetaAction speeds: the lattice has one speed layer per
+    target speed (V = 5 on 3 lanes: 150 nodes), and an installed driver model reads its speed
+    index on that grid."""
+    env = make_env(style_settings(1.5))
+    env.reset(seed=0)
+    lat = build_lattice(env, traffic=True)
+    assert lat.shape == (5, 3, 10) and lat.n_states == 150
+    np.testing.assert_array_equal(lat.speeds, DRIVER_TARGET_SPEEDS)
+    ego = install_driver(env, "idm")
+    np.testing.assert_array_equal(ego.target_speeds, DRIVER_TARGET_SPEEDS)
+    ego.speed = 16.0
+    assert ego.speed_index == 1  # nearest of 10/15/20/25/30
+    env.close()
+    assert target_speeds_of({}) == (20.0, 25.0, 30.0)  # highway-env's own default
+    assert style_settings(1.0, target_speeds=None).config.get("action") is None
+
+
+def test_config_mirrors_the_driver_target_speeds():
+    from deep_irl.app.train import compose_config
+
+    cfg = compose_config(["experiment=highway_drivers"])
+    assert tuple(float(v) for v in cfg.data.target_speeds) == DRIVER_TARGET_SPEEDS
+
+
+def test_loader_refuses_a_dataset_with_other_target_speeds(tmp_path):
+    from deep_irl.app.common import load_data
+    from deep_irl.app.train import compose_config
+    from deep_irl.data import DatasetError
+
+    base = EXPERT_SETTINGS.replace(max_steps=2)
+    ds, _ = collect_style("idm", [0.6], episodes=1, seed=0, base=base, target_speeds=None)
+    assert ds.meta["target_speeds"] == [20.0, 25.0, 30.0]
+    path = tmp_path / "highway_old.npz"
+    ds.save(path)
+    cfg = compose_config(["experiment=highway_drivers", f"data.path={path}", "data.densities=[0.6]"])
+    with pytest.raises(
+        DatasetError,
+        match=r"highway_old\.npz.*\[20, 25, 30\].*collect_drivers\.py --target-speeds 10 15 20 25 30",
+    ):
+        load_data(cfg)
+    cfg.data.target_speeds = [20, 25, 30]  # the fix for training on it as it is
+    assert len(load_data(cfg)) == len(ds)
+
+
 # ---------------------------------------------------------------------- collection
 def test_collection_is_deterministic_per_seed():
     settings = style_settings(1.0).replace(max_steps=4)
@@ -133,6 +185,9 @@ def test_collected_dataset_validates(tmp_path):
     assert ds.feature_names == list(DRIVER_FEATURE_NAMES)
     np.testing.assert_allclose(sorted(set(ds.extras["density"].tolist())), [0.6, 1.5], rtol=1e-6)
     assert ds.meta["seeds"] == [3] and ds.meta["densities"] == [0.6, 1.5]
+    assert ds.meta["target_speeds"] == list(DRIVER_TARGET_SPEEDS) == summary["target_speeds"]
+    assert ds.meta["env_config"]["action"]["target_speeds"] == list(DRIVER_TARGET_SPEEDS)
+    assert set(ds.extras["grid_shape"][:, 0].tolist()) == {5}
     assert 0.0 <= summary["ambiguous_rate"] <= 1.0
     ds.save(tmp_path / "d.npz")
     type(ds).load(tmp_path / "d.npz").validate()

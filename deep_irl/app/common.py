@@ -84,10 +84,32 @@ def load_data(cfg: DictConfig) -> GridDataset | LatticeDataset:
     ``data.max_array_gb``)."""
     gb = cfg.data.get("max_array_gb")
     ds = load_dataset(resolve_path(cfg.data.path), None if gb is None else int(float(gb) * 2**30))
+    speeds = cfg.data.get("target_speeds")
+    if speeds is not None:
+        check_target_speeds(ds, [float(v) for v in speeds])
     densities = cfg.data.get("densities")
     if densities is not None:
         ds = select_densities(ds, [float(d) for d in densities])
     return apply_incomplete(ds, str(cfg.data.get("incomplete") or "truncate"))
+
+
+def check_target_speeds(ds, speeds: list[float]) -> None:
+    """Refuse a driving dataset whose ego target speeds (the lattice's speed layers:
+    ``meta.target_speeds``, else its ``meta.env_config``'s, else highway-env's 20/25/30) differ
+    from ``data.target_speeds``: its features would mean other speeds than the ones driven."""
+    from deep_irl.envs.demos import target_speeds_of
+
+    meta = getattr(ds, "meta", None) or {}
+    have = meta.get("target_speeds")
+    have = list(target_speeds_of(meta.get("env_config") or {})) if have is None else [float(v) for v in have]
+    if len(have) != len(speeds) or not np.allclose(have, speeds):
+        fmt = lambda v: "[" + ", ".join(f"{x:g}" for x in v) + "]"  # noqa: E731
+        raise DatasetError(
+            f"{ds.source}: collected with the ego target speeds {fmt(have)} m/s (meta.target_speeds), "
+            f"but data.target_speeds={fmt(speeds)}. Recollect it with `python scripts/collect_drivers.py "
+            f"--target-speeds {' '.join(f'{x:g}' for x in speeds)}` (docs/highway.md), or train on it as it "
+            f"is with data.target_speeds={fmt(have)}."
+        )
 
 
 def select_densities(ds, densities: list[float]):

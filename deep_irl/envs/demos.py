@@ -34,10 +34,38 @@ TRAIN_SEEDS_START = 0
 EVAL_SEEDS_START = 100_000
 """Evaluation episodes use seeds 100000, 100001, ...: disjoint from every training seed."""
 
+DRIVER_TARGET_SPEEDS: tuple[float, ...] = (10.0, 15.0, 20.0, 25.0, 30.0)
+"""m/s: the ego's ``DiscreteMetaAction`` target speeds in the drivers' experiment, and so the
+lattice's speed layers (V = 5, 150 nodes on 3 lanes). The single source of the setting: collection
+(scripts/collect_drivers.py) and driving (:func:`style_settings`) use it, the datasets record it
+(``meta.target_speeds``) and ``data.target_speeds`` of conf/data/highway_drivers.yaml mirrors it
+(the loader refuses a file whose speeds differ). Why not highway-fast's 20/25/30: in dense traffic
+(density 1.5) the drivers spend 65-70% of their time below 19.5 m/s, which a lattice that cannot
+target less than 20 m/s cannot follow (docs/highway_results.md)."""
 
-def style_settings(density: float, base: HighwaySettings = EXPERT_SETTINGS) -> HighwaySettings:
-    """``base`` at ``vehicles_density = density``, with the traffic features on."""
-    return base.replace(config={**dict(base.config), "vehicles_density": float(density)}, traffic=True)
+HIGHWAY_DEFAULT_TARGET_SPEEDS: tuple[float, ...] = (20.0, 25.0, 30.0)
+"""m/s: highway-env's own ``DiscreteMetaAction`` default (a config without ``action.target_speeds``)."""
+
+
+def target_speeds_of(config: dict) -> tuple[float, ...]:
+    """The ego's target speeds an env config sets (``action.target_speeds``; highway-env's default
+    20/25/30 when it sets none)."""
+    speeds = (config.get("action") or {}).get("target_speeds")
+    return HIGHWAY_DEFAULT_TARGET_SPEEDS if speeds is None else tuple(float(v) for v in speeds)
+
+
+def style_settings(
+    density: float,
+    base: HighwaySettings = EXPERT_SETTINGS,
+    target_speeds: Sequence[float] | None = DRIVER_TARGET_SPEEDS,
+) -> HighwaySettings:
+    """``base`` at ``vehicles_density = density``, with the traffic features on and the ego's
+    meta-actions tracking ``target_speeds`` (``action: {type: DiscreteMetaAction, target_speeds}``;
+    None: ``base``'s own action config)."""
+    config = {**dict(base.config), "vehicles_density": float(density)}
+    if target_speeds is not None:
+        config["action"] = {"type": "DiscreteMetaAction", "target_speeds": [float(v) for v in target_speeds]}
+    return base.replace(config=config, traffic=True)
 
 
 def drive_style(
@@ -106,8 +134,10 @@ def collect_style(
     base: HighwaySettings = EXPERT_SETTINGS,
     keep_crashed: bool = False,
     progress: Callable[[str], None] | None = None,
+    target_speeds: Sequence[float] | None = DRIVER_TARGET_SPEEDS,
 ) -> tuple[LatticeDataset, dict]:
-    """``episodes`` episodes of ``style`` at each density (seeds seed .. seed + episodes - 1).
+    """``episodes`` episodes of ``style`` at each density (seeds seed .. seed + episodes - 1), the
+    ego tracking ``target_speeds`` (:func:`style_settings`; recorded as ``meta.target_speeds``).
 
     Returns the dataset (``extras``: episode, seed, density, step, speed, speed_index, lane,
     crashed, reward, root, root_terminal, ambiguous, unavailable, n_real, grid_shape) and a
@@ -118,7 +148,7 @@ def collect_style(
     crashed_eps: dict[str, list[int]] = {}
     n_ep = 0
     for d in densities:
-        settings = style_settings(d, base)
+        settings = style_settings(d, base, target_speeds)
         crashed_eps[str(float(d))] = []
         for k in range(episodes):
             s = seed + k
@@ -141,6 +171,10 @@ def collect_style(
     ds = to_dataset(lattices, rows)
     import highway_env
 
+    env_config = dict(base.config)  # its vehicles_density; each decision's own is extras.density
+    if target_speeds is not None:
+        env_config["action"] = style_settings(densities[0], base, target_speeds).config["action"]
+
     actions = np.array([r["action"] for r in rows])
     summary = {
         "style": style,
@@ -150,6 +184,7 @@ def collect_style(
         "ambiguous_rate": float(np.mean([r["ambiguous"] for r in rows])),
         "unavailable_rate": float(np.mean([r["unavailable"] for r in rows])),
         "action_share": {n: float(np.mean(actions == a)) for a, n in enumerate(ACTION_NAMES)},
+        "target_speeds": list(target_speeds_of(env_config)),
         "wall_s": time.perf_counter() - t0,
     }
     ds.meta = {
@@ -158,7 +193,8 @@ def collect_style(
         "style": style,
         "driver_model": DRIVER_MODELS.get(style, "deep_irl lattice value iteration (expert_policy)"),
         "env_id": base.env_id,
-        "env_config": dict(base.config),
+        "env_config": env_config,
+        "target_speeds": list(target_speeds_of(env_config)),
         "densities": [float(d) for d in densities],
         "seeds": list(range(seed, seed + episodes)),
         "seeds_note": "every density uses these seeds; evaluation seeds start at "

@@ -8,3 +8,6 @@ style: idm               # idm | aggressive | defensive | vi
 path: pkg://datasets/highway_${data.style}.npz
 densities: [0.6, 1.0]    # train on the decisions collected at these vehicles_density values only
                          # (the files also hold 1.5, which experiment=highway_drivers never trains on)
+target_speeds: [10, 15, 20, 25, 30]   # m/s, the ego's meta-action target speeds the file must have been
+                         # collected with (meta.target_speeds; the loader refuses others): the lattice's
+                         # speed layers. Mirrors deep_irl.envs.demos.DRIVER_TARGET_SPEEDS (docs/highway.md)
