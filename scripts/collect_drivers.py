@@ -9,7 +9,7 @@ expects; recorded as meta.target_speeds). The defaults are the full protocol (67
 density x 3 densities = 201 per style):
 
     OMP_NUM_THREADS=1 python scripts/collect_drivers.py
-    OMP_NUM_THREADS=1 python scripts/collect_drivers.py --episodes 10 --workers 2   # the shipped files
+    OMP_NUM_THREADS=1 python scripts/collect_drivers.py --episodes 10 --workers 1   # the shipped files
 """
 
 from __future__ import annotations
