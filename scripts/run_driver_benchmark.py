@@ -402,7 +402,13 @@ def render(doc: dict, before: dict | None = None) -> str:
         f"Made by `{cmd}` (its last invocation {doc['wall_s'] / 60:.0f} min with {a['workers']} worker(s) on a "
         "2-core machine shared with other jobs; cells driven by "
         "earlier invocations with the same settings are reused from `<runs-dir>/cells`); the data by "
-        "`python scripts/collect_drivers.py` (docs/highway.md). Styles: highway-env's `IDMVehicle`, "
+        "`python scripts/collect_drivers.py` (docs/highway.md). "
+        + (
+            f"Ego target speeds (the lattice's speed layers): {', '.join(f'{v:g}' for v in doc['target_speeds'])} m/s. "
+            if doc.get("target_speeds")
+            else ""
+        )
+        + "Styles: highway-env's `IDMVehicle`, "
         "`AggressiveVehicle`, `DefensiveVehicle` driving the ego, and the lattice VI expert (`vi`). "
         "Trained on densities 0.6 and 1.0 (`experiment=highway_drivers`), "
         f"{len(a['seeds'])} training seeds (each its own split by episode); "
