@@ -252,3 +252,20 @@ def test_behaviour_cloning_picks_available_actions_and_fits_the_data():
     pred = predict_actions(model, x, av)
     assert av[np.arange(len(pred)), pred].all()
     assert np.mean(pred == y) >= np.mean(y == IDLE) - 1e-9  # at least the majority class
+
+
+def test_eval_drives_with_the_datasets_target_speeds():
+    """deep-irl-eval builds the env from the dataset's meta.env_config, which records the action
+    config: a reward learned on the 5-speed lattice is driven on the 5-speed lattice."""
+    from omegaconf import OmegaConf
+
+    from deep_irl.app.common import resolve_path
+    from deep_irl.app.evaluate import driving_settings
+    from deep_irl.data import load_dataset
+
+    ds = load_dataset(resolve_path("pkg://datasets/highway_idm.npz"))
+    assert ds.meta["target_speeds"] == list(DRIVER_TARGET_SPEEDS)
+    d = OmegaConf.create({"density": 1.5, "env_id": None, "simulation_frequency": None, "max_steps": None})
+    settings, style = driving_settings(d, ds)
+    assert target_speeds_of(dict(settings.config)) == DRIVER_TARGET_SPEEDS and style == "idm"
+    assert settings.config["vehicles_density"] == 1.5 and settings.traffic
