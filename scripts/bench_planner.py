@@ -200,11 +200,15 @@ def machine_limits() -> dict:
     x = torch.randn(2**18)
     y = torch.empty_like(x)
     torch.exp(x, out=y)
-    reps = 400
-    t0 = time.perf_counter()
-    for _ in range(reps):
+    # The best of 400 calls, not their mean: the machine's rate, which noise can only lower
+    # (means of the same 400 calls varied from 0.62 to 0.83 G/s on an idle 2-core machine), so the
+    # bound is the strictest the run measured. scripts/bench_lattice.py uses the same rule.
+    best = float("inf")
+    for _ in range(400):
+        t0 = time.perf_counter()
         torch.exp(x, out=y)
-    exp_rate = reps * x.numel() / (time.perf_counter() - t0)
+        best = min(best, time.perf_counter() - t0)
+    exp_rate = x.numel() / best
     a = torch.empty(2**27)
     b = torch.ones(2**27)
     a.copy_(b)
