@@ -42,6 +42,42 @@ def test_cell_networks_also_take_lattice_nodes_and_conv_does_not():
         ConvReward(3)(x)
 
 
+def test_conv_pointwise_and_context_dropout_options():
+    """``pointwise`` puts per-cell 1 x 1 layers before the 3 x 3 context; ``context_dropout`` drops
+    context channels in training only. Shapes, eval determinism, defaults unchanged, a training step."""
+    x = torch.randn(2, 9, 6, 5)
+    torch.manual_seed(0)
+    default = ConvReward(9, hidden=8, dilations=(1,))
+    torch.manual_seed(0)
+    explicit = ConvReward(9, hidden=8, dilations=(1,), pointwise=0, context_dropout=0.0)
+    assert default.state_dict().keys() == explicit.state_dict().keys()
+    assert all(
+        torch.equal(a, b)
+        for a, b in zip(default.state_dict().values(), explicit.state_dict().values(), strict=True)
+    )
+    net = ConvReward(9, hidden=8, dilations=(1,), pointwise=2, context_dropout=0.5)
+    assert len([m for m in net.cell if isinstance(m, torch.nn.Conv2d)]) == 2
+    assert net.context[0].in_channels == 8 and net.mix[0].in_channels == 8 + 8  # context + embedding skip
+    assert net(x).shape == (2, 6, 5) and ConvReward(9, pointwise=1, n_outputs=4)(x).shape == (2, 4, 6, 5)
+    torch.nn.init.normal_(net.head.weight)
+    assert np.allclose(net.predict(x.numpy()), net.predict(x.numpy()))  # no dropout in eval mode
+    net.train()
+    assert not torch.allclose(net(x), net(x))  # dropout in training
+    opt = torch.optim.Adam(net.parameters(), lr=0.01)
+    before = [p.detach().clone() for p in net.parameters()]
+    loss = (net(x) - 1.0).pow(2).mean()
+    loss.backward()
+    opt.step()
+    assert all(torch.isfinite(p).all() for p in net.parameters())
+    assert all(
+        not torch.equal(a, b) for a, b in zip(before, net.parameters(), strict=True)
+    )  # every layer learns
+    with pytest.raises(ValueError, match="pointwise"):
+        ConvReward(9, pointwise=-1)
+    with pytest.raises(ValueError, match="context_dropout"):
+        ConvReward(9, context_dropout=1.0)
+
+
 def test_normalisation_is_fitted_on_masked_cells_and_stored_as_buffers():
     net = LinearReward(2)
     feats = torch.zeros(1, 2, 2, 2)

@@ -234,3 +234,21 @@ def test_checkpoints_respect_the_umask(tmp_path):
     mode = stat.S_IMODE((tmp_path / "c.safetensors").stat().st_mode)
     assert mode == 0o644, oct(mode)  # group and others may read, as with any file the user writes
     assert [p.name for p in tmp_path.iterdir()] == ["c.safetensors"]  # no temporary left
+
+
+def test_conv_with_pointwise_layers_and_context_dropout_trains_through_the_app(tmp_path):
+    """The conv options reach the model through the config and train (docs/results.md, "conv on
+    BinaryWorld")."""
+    cfg = make_cfg(
+        tmp_path,
+        "debug=fast",
+        "model=conv",
+        "model.pointwise=2",
+        "model.context_dropout=0.25",
+        "logger.enabled=false",
+    )
+    metrics, objs = train(cfg, tmp_path / "run")
+    assert objs["model"].pointwise == 2 and objs["model"].context_dropout == 0.25
+    assert torch.isfinite(torch.tensor(metrics["test/nll"])) and metrics["steps"] == 4
+    with pytest.raises(ConfigError, match="context_dropout"):
+        run(make_cfg(tmp_path, "debug=fast", "model=conv", "model.context_dropout=1.5"), tmp_path / "bad")

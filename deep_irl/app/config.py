@@ -151,6 +151,8 @@ TRAIN_RULES: dict[str, Rule] = {
     "model.depth": integer(0),
     "model.head_depth": integer(0),
     "model.dilations": int_list(1),
+    "model.pointwise": integer(0),
+    "model.context_dropout": lambda v: None if _is_num(v) and 0.0 <= v < 1.0 else "a number in [0, 1)",
     "model.n_outputs": integer(1),
     "model.output": one_of("free", "negative"),
     "model.cell": one_of("linear", "cell_mlp", "conv"),

@@ -145,7 +145,24 @@ class CellMLP(RewardNet):
 class ConvReward(RewardNet):
     """A fully convolutional network with spatial context: 3 x 3 (optionally dilated) layers,
     then 1 x 1 layers. Grids only. Borders are padded by replication, so edge cells see
-    plausible context and every map size works."""
+    plausible context and every map size works.
+
+    Args:
+        hidden: channels of every layer.
+        dilations: one 3 x 3 layer per entry, with that dilation (receptive field
+            1 + 2 * sum(dilations) cells a side, counted on the layers' input).
+        head_depth: 1 x 1 layers (ReLU) after the context layers, before the output.
+        pointwise: 1 x 1 layers (ReLU, ``hidden`` channels) applied to each cell alone before the
+            context layers: a per-cell MLP, as :class:`CellMLP`'s hidden layers. The context layers
+            then mix the neighbours' embeddings, and the skip past them carries the cell's
+            embedding instead of its raw features, so the network holds CellMLP's function (with
+            one more layer) and context comes on top. 0 (the default): the context layers read
+            the raw features. Use it when the features already describe a cell's neighbourhood
+            (BinaryWorld: docs/results.md, "conv on BinaryWorld").
+        context_dropout: probability of dropping each context channel (whole channels of a map,
+            ``nn.Dropout2d``) in training, so the head cannot lean on a few context channels and
+            keeps the cell's own (skip) features useful; off in eval mode. 0 (the default): none.
+    """
 
     spatial = True
 
@@ -157,18 +174,34 @@ class ConvReward(RewardNet):
         head_depth: int = 1,
         n_outputs: int = 1,
         output: str = "free",
+        pointwise: int = 0,
+        context_dropout: float = 0.0,
     ) -> None:
         super().__init__(in_channels, n_outputs, output)
+        if pointwise < 0:
+            raise ValueError(f"pointwise must be >= 0, got {pointwise}")
+        if not 0.0 <= context_dropout < 1.0:
+            raise ValueError(f"context_dropout must be in [0, 1), got {context_dropout}")
         self.dilations = tuple(int(d) for d in dilations)
-        self.context = nn.ModuleList()
+        self.pointwise = int(pointwise)
+        self.context_dropout = float(context_dropout)
+        cell: list[nn.Module] = []
         width = in_channels
+        for _ in range(self.pointwise):
+            cell += [nn.Conv2d(width, hidden, 1), nn.ReLU()]
+            width = hidden
+        self.cell = nn.Sequential(*cell)
+        skip = width  # the channels that skip past the context layers
+        self.context = nn.ModuleList()
         for d in self.dilations:
             self.context.append(nn.Conv2d(width, hidden, 3, padding=0, dilation=d))
             width = hidden
-        # The raw features skip past the context layers, so a cell's own features stay easy to use.
+        self.drop = nn.Dropout2d(self.context_dropout) if self.context_dropout > 0 else nn.Identity()
+        # The cell's features (raw, or its pointwise embedding) skip past the context layers, so a
+        # cell's own features stay easy to use.
         mix: list[nn.Module] = []
         for i in range(head_depth):
-            mix += [nn.Conv2d(hidden + in_channels if i == 0 else hidden, hidden, 1), nn.ReLU()]
+            mix += [nn.Conv2d(hidden + skip if i == 0 else hidden, hidden, 1), nn.ReLU()]
         self.mix = nn.Sequential(*mix)
         self.head = nn.Conv2d(hidden, n_outputs, 1)
         nn.init.zeros_(self.head.weight)
@@ -177,10 +210,11 @@ class ConvReward(RewardNet):
     def body(self, x: torch.Tensor) -> torch.Tensor:
         if x.ndim != 4:
             raise ValueError(f"ConvReward needs grid features (B, C, H, W), got {tuple(x.shape)}")
-        h = x
+        e = self.cell(x)
+        h = e
         for conv, d in zip(self.context, self.dilations, strict=True):
             h = F.relu(conv(F.pad(h, (d, d, d, d), mode="replicate")))
-        return self.head(self.mix(torch.cat([h, x], 1)))
+        return self.head(self.mix(torch.cat([self.drop(h), e], 1)))
 
 
 MODELS = {"linear": LinearReward, "cell_mlp": CellMLP, "conv": ConvReward}
