@@ -92,22 +92,33 @@ def row_overrides(world: str, row: str) -> list[str]:
 
 
 def specs(
-    only: list[str], seeds: list[int], demos: list[int], base: Path, ablation: list[int], peer: list[int]
+    only: list[str],
+    seeds: list[int],
+    demos: list[int],
+    base: Path,
+    ablation: list[int],
+    peer: list[int],
+    conv_overrides: tuple[str, ...] = (),
+    rows: tuple[str, ...] = (),
 ) -> list[dict]:
     """The runs, seed by seed (a benchmark cut short still has every row of its first seeds).
 
     ``ablation``: demonstration counts that also run conv without augmentation;
-    ``peer``: those that run the peer-style row."""
+    ``peer``: those that run the peer-style row; ``conv_overrides``: added to the conv rows' (a
+    variant of the conv presets, screened on the validation maps: give it its own --runs-dir);
+    ``rows``: only these world rows (all when empty)."""
     out = []
     for d in demos:
         for seed in seeds:
             for world in WORLDS:
                 if only and world not in only:
                     continue
-                rows = [r for r in WORLD_ROWS if r != "peer-style" or d in peer]
-                rows += ["conv-no-augment"] if d in ablation else []
-                for row in rows:
+                rows_ = [r for r in WORLD_ROWS if r != "peer-style" or d in peer]
+                rows_ += ["conv-no-augment"] if d in ablation else []
+                for row in [r for r in rows_ if not rows or r in rows]:
                     ov = row_overrides(world, "conv" if row == "conv-no-augment" else row)
+                    if row in ("conv", "conv-no-augment"):
+                        ov = [*ov, *conv_overrides]
                     if row == "conv-no-augment":
                         ov = [*ov, "data.augment=none"]
                     ov += [f"data.path={world_file(world, seed, base)}", f"data.demos_per_map={d}"]
@@ -240,9 +251,30 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--jobs", type=int, default=1)
     ap.add_argument("--out", default=str(ROOT / "docs"))
     ap.add_argument("--runs-dir", default=str(ROOT / "outputs" / "benchmarks"))
+    ap.add_argument(
+        "--conv-overrides",
+        nargs="*",
+        default=[],
+        help="overrides added to the conv rows (a variant; use its own --runs-dir), e.g. model.pointwise=2",
+    )
+    ap.add_argument(
+        "--rows",
+        nargs="*",
+        default=[],
+        help="only these world rows (linear cell_mlp conv peer-style conv-no-augment)",
+    )
     args = ap.parse_args(argv)
     base = Path(args.runs_dir)
-    todo = specs(args.only, args.seeds, args.demos, base, args.ablation, args.peer)
+    todo = specs(
+        args.only,
+        args.seeds,
+        args.demos,
+        base,
+        args.ablation,
+        args.peer,
+        tuple(args.conv_overrides),
+        tuple(args.rows),
+    )
     print(f"{len(todo)} runs", flush=True)
     if args.report:
         results = [run_one(s, base) for s in todo if (base / "runs" / run_name(s) / "metrics.json").exists()]
@@ -262,6 +294,8 @@ def main(argv: list[str] | None = None) -> None:
             ("--demos", args.demos, DEMOS),
             ("--ablation", args.ablation, DEMOS),
             ("--peer", args.peer, DEMOS),
+            ("--conv-overrides", args.conv_overrides, []),
+            ("--rows", args.rows, []),
         )
         if v != default
     )
