@@ -95,3 +95,21 @@ def test_the_command_exits_2_with_the_message_and_no_traceback(tmp_path):
     assert "trainer.steps='abc' is not allowed: expected an integer >= 1" in out
     assert "Traceback" not in out
     assert time.perf_counter() - t0 < 60
+
+
+@pytest.mark.parametrize("world", ["objectworld", "binaryworld"])
+def test_conv_presets_put_per_cell_layers_before_the_context(world):
+    """The conv presets chosen on validation NLL (docs/results.md, "conv on BinaryWorld")."""
+    m = compose_config([f"experiment={world}_conv"]).model
+    assert m._target_.endswith("ConvReward") and (m.hidden, list(m.dilations)) == (16, [1])
+    assert (m.pointwise, m.context_dropout) == (2, 0.5)
+
+
+@pytest.mark.parametrize(
+    "override,key",
+    [("model.pointwise=-1", "model.pointwise"), ("model.context_dropout=1.0", "model.context_dropout")],
+)
+def test_conv_options_are_checked(tmp_path, override, key):
+    cfg = compose_config(["model=conv", override, "data.path=does/not/exist.npz"])
+    with pytest.raises(ConfigError, match=f"{key}="):
+        run(cfg, tmp_path / "run")

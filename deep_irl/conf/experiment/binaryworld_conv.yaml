@@ -1,6 +1,9 @@
 # @package _global_
 # BinaryWorld with the convolutional reward (spatial context), regularised for few demonstrations:
-# a 3 x 3 receptive field, 16 channels, and (from the base preset) the 8 grid symmetries. docs/results.md.
+# two per-cell (1 x 1) layers, then one 3 x 3 layer on their embedding (the skip carries the
+# embedding, so the network holds cell_mlp's function and context comes on top), half of the
+# context channels dropped in training, 16 channels, and (from the base preset) the 8 grid
+# symmetries. Chosen on validation NLL: docs/results.md, "conv on BinaryWorld".
 defaults:
   - binaryworld
   - override /model: conv
@@ -8,3 +11,5 @@ experiment_name: binaryworld_conv
 model:
   hidden: 16
   dilations: [1]
+  pointwise: 2
+  context_dropout: 0.5
