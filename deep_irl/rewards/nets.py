@@ -155,9 +155,9 @@ class ConvReward(RewardNet):
         pointwise: 1 x 1 layers (ReLU, ``hidden`` channels) applied to each cell alone before the
             context layers: a per-cell MLP, as :class:`CellMLP`'s hidden layers. The context layers
             then mix the neighbours' embeddings, and the skip past them carries the cell's
-            embedding instead of its raw features, so the network holds CellMLP's function (with
-            one more layer) and context comes on top. 0 (the default): the context layers read
-            the raw features. Use it when the features already describe a cell's neighbourhood
+            embedding instead of its raw features, so the network holds a per-cell MLP of
+            ``pointwise + head_depth`` layers (with 2 + 1: CellMLP's function and one more layer)
+            and context comes on top. 0 (the default): the context layers read the raw features. Use it when the features already describe a cell's neighbourhood
             (BinaryWorld: docs/results.md, "conv on BinaryWorld").
         context_dropout: probability of dropping each context channel (whole channels of a map,
             ``nn.Dropout2d``) in training, so the head cannot lean on a few context channels and
