@@ -481,6 +481,10 @@ def preflight(argv: Sequence[str]) -> None:
     anything it cannot judge is left to the run (which checks again with the lock held)."""
     if any(a in _NO_RUN_FLAGS or a.startswith(_NO_RUN_PREFIXES) for a in argv):
         return
+    if not distributed.from_env().is_main:
+        # Data-parallel: rank 0 judges the directory and takes its lock; another rank checking
+        # would find rank 0's lock and refuse (a race the 2-process test lost on an idle machine).
+        return
     dirs = [a.split("=", 1)[1] for a in argv if a.startswith("hydra.run.dir=")]
     if not dirs or "${" in dirs[-1]:
         return  # the default directory is new (it holds the time)
