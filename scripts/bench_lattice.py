@@ -31,7 +31,7 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, HERE)
 
 
-def exp_rate(n: int = 1 << 22, reps: int = 20) -> float:
+def exp_rate(n: int = 1 << 18, reps: int = 200) -> float:
     """torch.exp throughput (exps per second), float32, into a preallocated output of a size that
     stays in cache (the best of ``reps``: the machine's exp rate, not its memory bandwidth)."""
     x = torch.rand(n) * -10
@@ -74,8 +74,7 @@ def run(args) -> dict:
     P = prims.max_per_heading
     T = args.horizon
     n_exp = 2 * P * args.batch * K * H * W * T
-    rate = exp_rate()
-    bound = n_exp / rate
+    rates = [exp_rate()]  # measured again after the cases: the bound uses the highest rate seen
     rows = []
     for variant in args.variants:
         compile_ = variant == "compile"
@@ -114,10 +113,14 @@ def run(args) -> dict:
                 "forward_s": times["forward"],
                 "fwd_grad_s": times["fwd_grad"],
                 "grad_over_forward": times["fwd_grad"] / times["forward"],
-                "bound_s": bound,
-                "forward_over_bound": times["forward"] / bound,
             }
         )
+    rates.append(exp_rate())
+    rate = max(rates)
+    bound = n_exp / rate
+    for row in rows:
+        row["bound_s"] = bound
+        row["forward_over_bound"] = row["forward_s"] / bound
     return {
         "case": {
             "N": args.n,
@@ -129,6 +132,7 @@ def run(args) -> dict:
             "q_values_per_step": args.batch * mdp.n_actions * K * H * W,
         },
         "exp_per_s": rate,
+        "exp_per_s_measured": rates,
         "exps_in_bound": n_exp,
         "threads": args.threads,
         "torch": torch.__version__,

@@ -149,6 +149,7 @@ def run_case(case: dict) -> dict:
         out["compile_warmup_s"] = time.perf_counter() - t0
     else:
         forward()
+        forward()  # two warm-up calls: measured at N = 64 B = 1, the first two took 0.11 s, later ones 0.07
     ft, gt = [], []
     plan = D = None
     for _ in range(reps):
@@ -277,7 +278,7 @@ def acceptance_checks(limits: dict, reps: int, with_256: bool = True, threads: i
             flush=True,
         )
     dense = _worker({"n": 64, "batch": 1, "variant": "dense", "reps": 1})
-    fast = _worker({"n": 64, "batch": 1, "variant": "auto", "reps": max(reps, 3), "threads": threads})
+    fast = _worker({"n": 64, "batch": 1, "variant": "auto", "reps": max(reps, 9), "threads": threads})
     out["n64"] = {
         "dense_s": dense["forward_s"],
         "auto_s": fast["forward_s"],

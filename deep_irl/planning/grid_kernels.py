@@ -128,19 +128,19 @@ def log_visit_step(d, v_t, v_next, reward, live, state_mask, moves, log_corner_r
 
 
 # ---------------------------------------------------------------------- partition steps
-def edge_weights(offset, valid_w, moves) -> torch.Tensor:
-    """E_a(s) = valid_w_a(s) * exp(o(s + m_a) - o(s)) as (A, B, H, W) in ``valid_w``'s dtype.
+def renew_weights(weights, num, den, moves) -> torch.Tensor:
+    """In place: weights_a(s) *= num(s + m_a) * den(s), for (A, B, H, W) weights.
 
-    ``offset`` (B, H, W) float64 per-cell log units, ``valid_w`` (A, B, H, W) the move weights
-    (0/1 with the corner rule; the stay entry counts the invalid moves that stay put). The
-    differences of neighbouring offsets are bounded by the reward range, so E stays in float range
-    unless |r| is huge (then it overflows to inf, and the caller's range check refuses the map).
+    When a block absorbs Z into the per-cell offsets (o_new = o_old + log Z),
+    E_new = E_old * Z(s + m_a) / Z(s): ``num`` = Z, ``den`` = 1 / Z (0 where Z is 0), no exp and
+    no float64 pass; ``num`` = 1 / Z, ``den`` = Z undoes it (the forward pass walks the blocks
+    back). Moves into cells where ``num`` is 0 have weight 0 already (walls).
     """
-    H, W = offset.shape[-2:]
-    op = F.pad(offset, (1, 1, 1, 1))
-    diff = torch.stack([op[:, 1 + dr : 1 + dr + H, 1 + dc : 1 + dc + W] - offset for dr, dc in moves])
-    e = torch.exp(diff.to(valid_w.dtype))
-    return torch.where(valid_w > 0, valid_w * e, torch.zeros_like(e))
+    H, W = weights.shape[-2:]
+    npad = F.pad(num, (1, 1, 1, 1))
+    for i, (dr, dc) in enumerate(moves):
+        weights[i].mul_(npad[:, 1 + dr : 1 + dr + H, 1 + dc : 1 + dc + W]).mul_(den)
+    return weights
 
 
 def reverse_weights(weights, moves) -> torch.Tensor:
@@ -162,11 +162,12 @@ def weighted_stencil(x, moves, weights, sign: int) -> torch.Tensor:
     return acc
 
 
-def z_value_step(z_next, w_live, goal_term, state_mask, moves, weights):
+def z_value_step(z_next, w_live, goal_term, not_state, moves, weights):
     """One normalised backward step: Z_t / m_t, the per-map divisor m_t, each map's smallest Z_t.
 
     Y_t(s) = w(s) sum_a E_a(s) Z_{t+1}(s + m_a) on live cells plus ``goal_term`` (the terminal
     cells' exp(r(g)) in this step's units, or None); m_t is the per-map maximum of Y_t.
+    ``not_state`` (B, H, W) bool: the impassable cells (left out of the smallest Z).
     """
     y = weighted_stencil(z_next, moves, weights, +1).mul_(w_live)
     if goal_term is not None:
@@ -174,13 +175,15 @@ def z_value_step(z_next, w_live, goal_term, state_mask, moves, weights):
     m = y.reshape(y.shape[0], -1).amax(1)
     m = torch.where(m > 0, m, torch.ones_like(m))
     z = y.div_(m.view(-1, 1, 1))
-    return z, m, z.masked_fill(~state_mask, 1.0).reshape(z.shape[0], -1).amin(1)
+    return z, m, z.masked_fill(not_state, 1.0).reshape(z.shape[0], -1).amin(1)
 
 
 def z_visit_step(d, z_t, z_next, w_live, norm, moves, rev_weights):
     """d_{t+1}(s') = Z_{t+1}(s') sum_a E'_a(s') u(s' - m_a), u = d w / (Z_t m_t) (= d / S_t), with
     E'_a(s') = E_a(s' - m_a) (:func:`reverse_weights`)."""
-    u = d * w_live / torch.where(z_t > 0, z_t * norm, torch.ones_like(z_t))
+    # Floor of Z_t m_t: where Z_t is 0 (impassable cells) d is 0 too, so the floor only avoids
+    # 0 / 0; a map whose Z fell that low on a state is replanned anyway.
+    u = d * w_live / (z_t * norm).clamp_min_(torch.finfo(z_t.dtype).tiny)
     return weighted_stencil(u, moves, rev_weights, -1).mul_(z_next)
 
 

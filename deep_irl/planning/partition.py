@@ -79,10 +79,12 @@ class ZState:
     inside a block, and at a block's first step the states where Z_{t+1} > 0 (the new offsets
     absorb it: o_new = o_old + log zhat[t + 1]). ``w_live`` = exp(r - max r) on live states for a
     state reward, the live-state indicator for a state-action reward. ``valid_w`` (A, B, H, W):
-    a grid's move weights before offsets. ``last_w`` (B, A, *state), the other MDPs: the edge
-    weights W_a(s) of the last block (step 0's): exp(r(s, a) - max r) (state-action reward) or
-    1 (state reward) on the actions a live state can choose, times exp(o(next_a(s)) - o(s)); the
-    forward pass renews them block by block (:meth:`scale_by_successor`) back to block 0.
+    a grid's move weights before offsets. ``last_w``: the edge weights of the last block (step
+    0's), (A, B, H, W) for a grid (``valid_w`` times exp(o(s + m_a) - o(s))), (B, A, *state) for
+    the other MDPs (exp(r(s, a) - max r) for a state-action reward, or 1 for a state reward, on
+    the actions a live state can choose, times exp(o(next_a(s)) - o(s))); both passes renew the
+    weights from block to block by ratios of the absorbed Z (:func:`grid_kernels.renew_weights`,
+    ``scale_by_successor``), never from the offsets with an exp.
     For these MDPs ``zhat[t]`` are interior views of a zero-padded store (``mdp.pad_states``)
     and hold 1 instead of 0 off the states (no weight reads them; a forward pass can divide by
     Z_t without a guard).
@@ -216,10 +218,9 @@ def plan(
     if grid:
         valid_w = move_weights(mdp, dtype)
         value_step = gk.maybe_compiled(gk.z_value_step, compile)
+        not_state = ~mask
         moves = tuple(mdp.moves)
-        weights = gk.edge_weights(
-            torch.zeros(mask.shape, dtype=torch.float64, device=mask.device), valid_w, moves
-        )
+        weights = valid_w.clone()  # block 0: all offsets 0, E_a = the move weights; renewed in place
         zhat[horizon] = mask.to(dtype)
     else:
         # Z_t is stored padded (zeros off the map), so each step reads its successors' shifted
@@ -258,8 +259,9 @@ def plan(
             offsets.append(o)
             j = len(offsets) - 1
             if grid:
-                weights = gk.edge_weights(o, valid_w, moves)
-                ok &= torch.isfinite(weights).flatten(2).all(2).all(0)
+                # E_new = E_old * Z_{t+1}(s + m_a) / Z_{t+1}(s) (= exp(o_new(s + m_a) - o_new(s))).
+                gk.renew_weights(weights, z_next, _inverse(z_next), moves)
+                ok &= torch.isfinite(weights.amax((0, 2, 3)))  # E >= 0: NaN/inf show in the max
             else:
                 # E_new(s, a) = E_old(s, a) * Z_{t+1}(next_a(s)) / Z_{t+1}(s): no exp.
                 mdp.scale_by_successor(weights, padded[t + 1], _inverse(z_next), padded=True)
@@ -274,7 +276,7 @@ def plan(
             # Terminal states hold exp(r(g)); in this step's units exp(rmax + L_{t+1} + o(g)).
             goal_term = (goal_block * torch.exp(goal_ref - logscale[t + 1].view(bshape))).to(dtype)
         if grid:
-            y, m, low = value_step(z_next, w_live, goal_term, mask, moves, weights)
+            y, m, low = value_step(z_next, w_live, goal_term, not_state, moves, weights)
         else:
             y = scratch
             if new_block:
@@ -330,17 +332,18 @@ def _visitation(plan: PartitionPlan, starts: Starts, per_action: bool, compile: 
     zhat, w_live = z.zhat, z.w_live
     bshape = (mdp.batch_size, *([1] * len(mdp.state_shape)))
     dtype = zhat[0].dtype
-    weights, weights_block, rev = None, None, None
-    visit_step = gk.maybe_compiled(gk.z_visit_step, compile)
     moves = tuple(mdp.moves)
+    weights = z.last_w.clone()  # step 0's block; renewed in place towards block 0
+    rev = gk.reverse_weights(weights, moves)
+    visit_step = gk.maybe_compiled(gk.z_visit_step, compile)
 
     def step(t, d, need_next):
-        nonlocal weights, weights_block, rev
+        nonlocal rev
         norm = z.norm[t].view(bshape)
         z_next = z.read(t)
-        j = z.block_of_step[t]
-        if weights_block != j:
-            weights, weights_block = gk.edge_weights(z.offsets[j], z.valid_w, moves), j
+        if t > 0 and z.block_of_step[t] != z.block_of_step[t - 1]:
+            # Step t - 1 opened its block by absorbing zhat[t]: undo it (E_old = E_new Z(s) / Z(s + m_a)).
+            gk.renew_weights(weights, _inverse(zhat[t]), zhat[t], moves)
             rev = gk.reverse_weights(weights, moves)
         if not per_action:
             return visit_step(d, zhat[t], z_next, w_live, norm, moves, rev), None
