@@ -293,13 +293,18 @@ def plan(
             y = torch.addcmul(not_state, y, m.reciprocal().view(bshape), out=zhat[t])
             low = y.amin(tuple(range(1, y.ndim)))  # (non-states: 1, never below a state's max)
         norm[t] = m
-        logscale[t] = rmax64.view(B) + logscale[t + 1] + torch.log(m).to(torch.float64)
+        if has_goals:  # the goal term reads L_{t+1} in the loop; else L is summed once below
+            logscale[t] = rmax64.view(B) + logscale[t + 1] + torch.log(m).to(torch.float64)
         zhat[t] = y
         block[t] = j
         smallest.append(low)
         if t % 16 == 0 and not bool((ok & (torch.stack(smallest) >= tiny).all(0)).any()):
             return None, torch.zeros_like(ok)  # every map is out of range already: stop early
 
+    if not has_goals:
+        # L_t = sum_{t <= u < T} (rmax + log m_u): one reverse cumulative sum (fewer small ops per step).
+        step_log = torch.log(norm[:horizon]).to(torch.float64) + rmax64.view(1, B)
+        logscale[:horizon] = step_log.flip(0).cumsum(0).flip(0)
     # NaN compares False with everything, so test "all finite and >= tiny" positively, per map.
     ok = ok & (torch.stack(smallest) >= tiny).all(0) & torch.isfinite(logscale).all(0)
     if not bool(ok.any()):
