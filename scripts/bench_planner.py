@@ -182,17 +182,8 @@ def run_case(case: dict) -> dict:
 
 
 def _memory_run(case: dict) -> float:
-    env = {**os.environ, "MALLOC_MMAP_THRESHOLD_": "65536"}
-    res = subprocess.run(
-        [sys.executable, os.path.abspath(__file__), "--worker", json.dumps(case)],
-        capture_output=True,
-        text=True,
-        cwd=os.path.dirname(HERE),
-        env=env,
-    )
-    if res.returncode != 0:
-        raise RuntimeError(res.stderr[-2000:])
-    return float(json.loads(res.stdout.strip().splitlines()[-1])["peak_mb"])
+    """Peak resident MB of one call in a fresh process (freed tensors go back to the OS)."""
+    return float(_worker(case, {**os.environ, "MALLOC_MMAP_THRESHOLD_": "65536"})["peak_mb"])
 
 
 def machine_limits() -> dict:

@@ -78,9 +78,9 @@ class ZState:
     m_t of step t. Step t reads Z_{t+1} in the units of ``block_of_step[t]``: ``zhat[t + 1]``
     inside a block, and at a block's first step the states where Z_{t+1} > 0 (the new offsets
     absorb it: o_new = o_old + log zhat[t + 1]). ``w_live`` = exp(r - max r) on live states for a
-    state reward, the live-state indicator for a state-action reward. ``valid_w`` (A, B, H, W):
-    a grid's move weights before offsets. ``last_w``: the edge weights of the last block (step
-    0's), (A, B, H, W) for a grid (``valid_w`` times exp(o(s + m_a) - o(s))), (B, A, *state) for
+    state reward, the live-state indicator for a state-action reward. ``last_w``: the edge weights
+    of the last block (step 0's), (A, B, H, W) for a grid (the move weights of
+    :func:`move_weights` times exp(o(s + m_a) - o(s))), (B, A, *state) for
     the other MDPs (exp(r(s, a) - max r) for a state-action reward, or 1 for a state reward, on
     the actions a live state can choose, times exp(o(next_a(s)) - o(s))); both passes renew the
     weights from block to block by ratios of the absorbed Z (:func:`grid_kernels.renew_weights`,
@@ -97,8 +97,7 @@ class ZState:
     offsets: list[torch.Tensor]
     block: list[int]
     block_of_step: list[int]
-    valid_w: torch.Tensor | None
-    last_w: torch.Tensor | None = None
+    last_w: torch.Tensor
     padded: list[torch.Tensor] | None = None
 
     def read_padded(self, mdp, t: int) -> torch.Tensor:
@@ -192,7 +191,7 @@ def plan(
     live = mask & ~mdp.terminal
     grid = isinstance(mdp, GridMDP)
     state_reward = is_state_reward(mdp, reward)
-    valid_w = action_w = None
+    action_w = None
     if state_reward:
         rmax = reward.masked_fill(~mask, float("-inf")).reshape(B, -1).amax(1)
         rmax = torch.where(torch.isfinite(rmax), rmax, torch.zeros_like(rmax))
@@ -216,11 +215,10 @@ def plan(
     tiny = _TINY[dtype]
     zhat: list[torch.Tensor] = [None] * (horizon + 1)  # type: ignore[list-item]
     if grid:
-        valid_w = move_weights(mdp, dtype)
         value_step = gk.maybe_compiled(gk.z_value_step, compile)
         not_state = ~mask
         moves = tuple(mdp.moves)
-        weights = valid_w.clone()  # block 0: all offsets 0, E_a = the move weights; renewed in place
+        weights = move_weights(mdp, dtype)  # block 0: all offsets 0, E_a = the move weights; renewed in place
         zhat[horizon] = mask.to(dtype)
     else:
         # Z_t is stored padded (zeros off the map), so each step reads its successors' shifted
@@ -317,7 +315,6 @@ def plan(
         offsets,
         block,
         block_of_step,
-        valid_w,
         weights,
         None if grid else padded,
     )
