@@ -68,7 +68,22 @@ def stencil(mdp: GridMDP, dtype: torch.dtype) -> GridStencil:
 
 
 def _views(xp: torch.Tensor, moves, H: int, W: int, sign: int) -> list[torch.Tensor]:
-    return [xp[:, 1 + sign * dr : 1 + sign * dr + H, 1 + sign * dc : 1 + sign * dc + W] for dr, dc in moves]
+    """The (..., H, W) windows of a (..., H + 2, W + 2) padded array shifted by ``sign * m_a``.
+
+    One ``as_strided`` per move instead of a slice per dimension: at small maps the planner's
+    step is bound by op dispatch, and the slices were a third of it (measured at N=64, B=1).
+    Under autograd the slices stay (their backward is a plain copy; as_strided's is not)."""
+    if xp.requires_grad:
+        return [
+            xp[..., 1 + sign * dr : 1 + sign * dr + H, 1 + sign * dc : 1 + sign * dc + W] for dr, dc in moves
+        ]
+    st = xp.stride()
+    size = (*xp.shape[:-2], H, W)
+    base = xp.storage_offset()
+    return [
+        xp.as_strided(size, st, base + (1 + sign * dr) * st[-2] + (1 + sign * dc) * st[-1])
+        for dr, dc in moves
+    ]
 
 
 def lse_stencil(x: torch.Tensor, moves, log_corner, log_stay, sign: int) -> tuple[torch.Tensor, torch.Tensor]:
@@ -137,9 +152,9 @@ def renew_weights(weights, num, den, moves) -> torch.Tensor:
     back). Moves into cells where ``num`` is 0 have weight 0 already (walls).
     """
     H, W = weights.shape[-2:]
-    npad = F.pad(num, (1, 1, 1, 1))
-    for i, (dr, dc) in enumerate(moves):
-        weights[i].mul_(npad[:, 1 + dr : 1 + dr + H, 1 + dc : 1 + dc + W]).mul_(den)
+    views = _views(F.pad(num, (1, 1, 1, 1)), moves, H, W, +1)
+    for w, v in zip(weights.unbind(0), views, strict=True):
+        w.mul_(v).mul_(den)
     return weights
 
 
@@ -152,39 +167,50 @@ def reverse_weights(weights, moves) -> torch.Tensor:
     )
 
 
-def weighted_stencil(x, moves, weights, sign: int) -> torch.Tensor:
-    """out(s) = sum_a weights_a(s) x(s + sign * m_a); x padded once, accumulated in place."""
-    H, W = x.shape[-2:]
-    views = _views(F.pad(x, (1, 1, 1, 1)), moves, H, W, sign)
-    acc = views[0] * weights[0]
-    for i in range(1, len(moves)):
-        acc.addcmul_(views[i], weights[i])
+def weighted_stencil(x, moves, weights, sign: int, padded: bool = False) -> torch.Tensor:
+    """out(s) = sum_a weights_a(s) x(s + sign * m_a), accumulated in place; ``x`` is padded here,
+    or already zero-padded by one cell (``padded=True``: (..., H + 2, W + 2), no copy)."""
+    if padded:
+        H, W = x.shape[-2] - 2, x.shape[-1] - 2
+    else:
+        H, W = x.shape[-2:]
+        x = F.pad(x, (1, 1, 1, 1))
+    views = _views(x, moves, H, W, sign)
+    ws = weights.unbind(0)
+    acc = views[0] * ws[0]
+    for v, w in zip(views[1:], ws[1:], strict=True):
+        acc.addcmul_(v, w)
     return acc
 
 
-def z_value_step(z_next, w_live, goal_term, not_state, moves, weights):
-    """One normalised backward step: Z_t / m_t, the per-map divisor m_t, each map's smallest Z_t.
+def z_value_step(z_next_padded, w_live, goal_term, not_state, moves, weights, out):
+    """One normalised backward step: Z_t / m_t written into ``out``, the per-map divisor m_t,
+    each map's smallest Z_t.
 
     Y_t(s) = w(s) sum_a E_a(s) Z_{t+1}(s + m_a) on live cells plus ``goal_term`` (the terminal
     cells' exp(r(g)) in this step's units, or None); m_t is the per-map maximum of Y_t.
+    ``z_next_padded``: Z_{t+1} zero-padded by one cell (the planner stores Z that way, so no step
+    copies it into a padded array); ``out``: the interior of the padded store of Z_t.
     ``not_state`` (B, H, W) bool: the impassable cells (left out of the smallest Z).
     """
-    y = weighted_stencil(z_next, moves, weights, +1).mul_(w_live)
+    y = weighted_stencil(z_next_padded, moves, weights, +1, padded=True).mul_(w_live)
     if goal_term is not None:
-        y = y + goal_term
+        y.add_(goal_term)
     m = y.reshape(y.shape[0], -1).amax(1)
-    m = torch.where(m > 0, m, torch.ones_like(m))
-    z = y.div_(m.view(-1, 1, 1))
+    m = torch.where(m > 0, m, 1.0)
+    z = torch.div(y, m.view(-1, 1, 1), out=out)
     return z, m, z.masked_fill(not_state, 1.0).reshape(z.shape[0], -1).amin(1)
 
 
-def z_visit_step(d, z_t, z_next, w_live, norm, moves, rev_weights):
+def z_visit_step(d, z_t, z_next, w_live, norm, moves, rev_weights, u_padded):
     """d_{t+1}(s') = Z_{t+1}(s') sum_a E'_a(s') u(s' - m_a), u = d w / (Z_t m_t) (= d / S_t), with
-    E'_a(s') = E_a(s' - m_a) (:func:`reverse_weights`)."""
+    E'_a(s') = E_a(s' - m_a) (:func:`reverse_weights`). ``u_padded`` (B, H + 2, W + 2), zero on
+    its border: scratch that u is written into (so no step pads it)."""
     # Floor of Z_t m_t: where Z_t is 0 (impassable cells) d is 0 too, so the floor only avoids
     # 0 / 0; a map whose Z fell that low on a state is replanned anyway.
-    u = d * w_live / (z_t * norm).clamp_min_(torch.finfo(z_t.dtype).tiny)
-    return weighted_stencil(u, moves, rev_weights, -1).mul_(z_next)
+    u = torch.mul(d, w_live, out=u_padded[:, 1:-1, 1:-1])
+    u.div_((z_t * norm).clamp_min_(torch.finfo(z_t.dtype).tiny))
+    return weighted_stencil(u_padded, moves, rev_weights, -1, padded=True).mul_(z_next)
 
 
 _COMPILED: dict = {}

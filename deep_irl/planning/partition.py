@@ -85,8 +85,9 @@ class ZState:
     the actions a live state can choose, times exp(o(next_a(s)) - o(s))); both passes renew the
     weights from block to block by ratios of the absorbed Z (:func:`grid_kernels.renew_weights`,
     ``scale_by_successor``), never from the offsets with an exp.
-    For these MDPs ``zhat[t]`` are interior views of a zero-padded store (``mdp.pad_states``)
-    and hold 1 instead of 0 off the states (no weight reads them; a forward pass can divide by
+    On a grid ``zhat[t]`` are the interiors of a store zero-padded by one cell (each step reads
+    its successors' shifted views directly). For the other MDPs ``zhat[t]`` are interior views of
+    a zero-padded store (``mdp.pad_states``) and hold 1 instead of 0 off the states (no weight reads them; a forward pass can divide by
     Z_t without a guard).
     """
 
@@ -219,7 +220,20 @@ def plan(
         not_state = ~mask
         moves = tuple(mdp.moves)
         weights = move_weights(mdp, dtype)  # block 0: all offsets 0, E_a = the move weights; renewed in place
-        zhat[horizon] = mask.to(dtype)
+        # Z_t is stored zero-padded by one cell, so each step reads its successors' shifted views
+        # directly (no per-step pad); zhat[t] are the interiors.
+        H, W = mdp.state_shape
+        grid_store = torch.empty((horizon + 1, B, H + 2, W + 2), dtype=dtype, device=mask.device)
+        for border in (
+            grid_store[..., :1, :],
+            grid_store[..., -1:, :],
+            grid_store[..., :1],
+            grid_store[..., -1:],
+        ):
+            border.zero_()
+        grid_padded = [grid_store[t] for t in range(horizon + 1)]
+        zhat = [p[:, 1:-1, 1:-1] for p in grid_padded]
+        zhat[horizon].copy_(mask)
     else:
         # Z_t is stored padded (zeros off the map), so each step reads its successors' shifted
         # views directly; the edge weights are renewed in place at each block.
@@ -248,6 +262,7 @@ def plan(
     for t in range(horizon - 1, -1, -1):
         j = block[t + 1]
         z_next = zhat[t + 1]
+        z_next_padded = grid_padded[t + 1] if grid else None
         new_block = t < horizon - 1 and (horizon - 1 - t) % BLOCK == 0
         if new_block:
             # A new block: absorb Z_{t+1} into per-state offsets, so that no state drifts out of
@@ -265,6 +280,8 @@ def plan(
                 mdp.scale_by_successor(weights, padded[t + 1], _inverse(z_next), padded=True)
                 ok &= torch.isfinite(weights.reshape(B, -1).amax(1))  # W >= 0: NaN/inf show in the max
             z_next = pos.to(dtype)
+            if grid:
+                z_next_padded = F.pad(z_next, (1, 1, 1, 1))
             if has_goals:
                 goal_ref = logscale[t + 1].view(bshape)
                 goal_block = torch.exp(goal_log - o - goal_ref).masked_fill(~mdp.terminal, 0.0)
@@ -274,7 +291,7 @@ def plan(
             # Terminal states hold exp(r(g)); in this step's units exp(rmax + L_{t+1} + o(g)).
             goal_term = (goal_block * torch.exp(goal_ref - logscale[t + 1].view(bshape))).to(dtype)
         if grid:
-            y, m, low = value_step(z_next, w_live, goal_term, not_state, moves, weights)
+            y, m, low = value_step(z_next_padded, w_live, goal_term, not_state, moves, weights, zhat[t])
         else:
             y = scratch
             if new_block:
@@ -338,6 +355,8 @@ def _visitation(plan: PartitionPlan, starts: Starts, per_action: bool, compile: 
     weights = z.last_w.clone()  # step 0's block; renewed in place towards block 0
     rev = gk.reverse_weights(weights, moves)
     visit_step = gk.maybe_compiled(gk.z_visit_step, compile)
+    H, W = mdp.state_shape
+    u_padded = zhat[0].new_zeros((mdp.batch_size, H + 2, W + 2))  # scratch for u, zero border
 
     def step(t, d, need_next):
         nonlocal rev
@@ -348,10 +367,9 @@ def _visitation(plan: PartitionPlan, starts: Starts, per_action: bool, compile: 
             gk.renew_weights(weights, _inverse(zhat[t]), zhat[t], moves)
             rev = gk.reverse_weights(weights, moves)
         if not per_action:
-            return visit_step(d, zhat[t], z_next, w_live, norm, moves, rev), None
+            return visit_step(d, zhat[t], z_next, w_live, norm, moves, rev, u_padded), None
         u = d * w_live / torch.where(zhat[t] > 0, zhat[t] * norm, torch.ones_like(zhat[t]))
         # (B, A, *state): Z_{t+1} of each move's target times its edge weight
-        H, W = mdp.state_shape
         zp = F.pad(z_next, (1, 1, 1, 1))
         nxt = torch.stack([zp[:, 1 + dr : 1 + dr + H, 1 + dc : 1 + dc + W] for dr, dc in moves], 1)
         w_sa = weights.transpose(0, 1).clone()
@@ -359,7 +377,7 @@ def _visitation(plan: PartitionPlan, starts: Starts, per_action: bool, compile: 
         nxt = nxt * w_sa
         if mdp.invalid == "stay":  # an invalid action stays put: Z_{t+1}(s), weight 1
             nxt = torch.where(mdp.valid, nxt, z_next.unsqueeze(1) * mdp.state_mask.unsqueeze(1))
-        d_next = visit_step(d, zhat[t], z_next, w_live, norm, moves, rev) if need_next else None
+        d_next = visit_step(d, zhat[t], z_next, w_live, norm, moves, rev, u_padded) if need_next else None
         return d_next, u.unsqueeze(1) * nxt
 
     return forward(mdp, starts, dtype, plan.horizon, step, per_action=per_action)
