@@ -23,11 +23,25 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def one(style: str, densities: list[float], episodes: int, seed: int, out: str, speeds: list[float]) -> dict:
+def one(
+    style: str,
+    densities: list[float],
+    episodes: int,
+    seed: int,
+    out: str,
+    speeds: list[float],
+    collisions: str,
+) -> dict:
     from deep_irl.envs.demos import collect_style
 
     ds, summary = collect_style(
-        style, densities, episodes, seed, progress=lambda m: print(m, flush=True), target_speeds=speeds
+        style,
+        densities,
+        episodes,
+        seed,
+        progress=lambda m: print(m, flush=True),
+        target_speeds=speeds,
+        collisions=collisions,
     )
     ds.validate()
     path = Path(out) / f"highway_{style}.npz"
@@ -46,7 +60,8 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", default=str(ROOT / "deep_irl" / "datasets"))
     ap.add_argument("--workers", type=int, default=1)
-    from deep_irl.envs.demos import DRIVER_TARGET_SPEEDS
+    from deep_irl.envs.demos import DRIVER_COLLISIONS, DRIVER_TARGET_SPEEDS
+    from deep_irl.envs.highway import COLLISION_RULES
 
     ap.add_argument(
         "--target-speeds",
@@ -55,9 +70,18 @@ def main(argv: list[str] | None = None) -> None:
         default=list(DRIVER_TARGET_SPEEDS),
         help="m/s, the ego's DiscreteMetaAction target speeds (the lattice's speed layers)",
     )
+    ap.add_argument(
+        "--collisions",
+        choices=COLLISION_RULES,
+        default=DRIVER_COLLISIONS,
+        help="the lattices' collision rule (deep_irl.envs.highway.COLLISION_RULES)",
+    )
     args = ap.parse_args(argv)
     Path(args.out).mkdir(parents=True, exist_ok=True)
-    jobs = [(s, args.densities, args.episodes, args.seed, args.out, args.target_speeds) for s in args.styles]
+    jobs = [
+        (s, args.densities, args.episodes, args.seed, args.out, args.target_speeds, args.collisions)
+        for s in args.styles
+    ]
     if args.workers > 1:
         with ProcessPoolExecutor(args.workers) as pool:
             summaries = list(pool.map(one, *zip(*jobs, strict=True)))

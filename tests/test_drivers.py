@@ -256,7 +256,8 @@ def test_behaviour_cloning_picks_available_actions_and_fits_the_data():
 
 def test_eval_drives_with_the_datasets_target_speeds():
     """deep-irl-eval builds the env from the dataset's meta.env_config, which records the action
-    config: a reward learned on the 5-speed lattice is driven on the 5-speed lattice."""
+    config: a reward learned on the 5-speed lattice is driven on the 5-speed lattice, with the
+    collision rule of the data (meta.collisions)."""
     from omegaconf import OmegaConf
 
     from deep_irl.app.common import resolve_path
@@ -269,3 +270,77 @@ def test_eval_drives_with_the_datasets_target_speeds():
     settings, style = driving_settings(d, ds)
     assert target_speeds_of(dict(settings.config)) == DRIVER_TARGET_SPEEDS and style == "idm"
     assert settings.config["vehicles_density"] == 1.5 and settings.traffic
+    assert ds.meta["collisions"] == settings.collisions == "absorbing"  # planned as it was collected
+
+
+# ---------------------------------------------------------------------- the collision rule
+def dense_lattices(collisions: str):
+    """The same dense scene (density 1.5, three FASTER steps) as a lattice under both rules."""
+    from deep_irl.envs.highway import settings_lattice
+
+    settings = style_settings(1.5, collisions=collisions)
+    env = make_env(settings)
+    env.reset(seed=100_002)
+    for _ in range(3):
+        env.step(FASTER)
+    lat = settings_lattice(env, settings)
+    env.close()
+    return lat
+
+
+def test_absorbing_collisions_keep_every_path_the_horizon_long():
+    """Under ``absorbing`` a collision node before the last step loops on itself with IDLE only
+    and is not terminal; everything else (features, other nodes, the root) is as ``terminal``; and
+    so a constant added to the reward changes no root decision, which under ``terminal`` it does
+    (a negative reward makes an early collision the best way out)."""
+    from deep_irl.envs.driving import plan_root
+
+    a, b = dense_lattices("absorbing"), dense_lattices("terminal")
+    T = a.horizon
+    coll = (a.grid == 1).reshape(-1)
+    last = np.arange(a.n_states) % T == T - 1
+    absorbed = coll & ~last
+    absorbed[a.root] = False
+    assert absorbed.sum() > 0, "the scene must predict collisions"
+    nodes = np.flatnonzero(absorbed)
+    np.testing.assert_array_equal(a.next_state[nodes], np.repeat(nodes[:, None], 5, axis=1))
+    assert np.all(a.available[nodes] == np.eye(5, dtype=bool)[IDLE])
+    assert not a.terminal[nodes].any() and b.terminal[nodes].all()
+    np.testing.assert_array_equal(a.terminal[~absorbed], b.terminal[~absorbed])
+    np.testing.assert_array_equal(a.next_state[~absorbed], b.next_state[~absorbed])
+    np.testing.assert_array_equal(a.features, b.features)
+    r = np.random.default_rng(0).normal(size=a.n_states)
+    for shift in (-5.0, 5.0):
+        q0, q1 = plan_root(a, r).q, plan_root(a, r + shift).q
+        ok = np.isfinite(q0)
+        np.testing.assert_allclose(q1[ok] - q0[ok], shift * T)  # every path: T nodes
+    # under the terminal rule a uniformly negative reward prefers the action that crashes soonest
+    qt = plan_root(b, -np.ones(b.n_states)).q
+    qa = plan_root(a, -np.ones(a.n_states)).q
+    assert np.ptp(qt[np.isfinite(qt)]) > 0 and np.ptp(qa[np.isfinite(qa)]) == 0
+
+
+def test_unknown_collision_rule_is_refused():
+    with pytest.raises(ValueError, match="unknown collision rule 'crash'.*terminal, absorbing"):
+        style_settings(1.0, collisions="crash")
+
+
+def test_loader_refuses_a_dataset_with_another_collision_rule(tmp_path):
+    from deep_irl.app.common import load_data
+    from deep_irl.app.train import compose_config
+    from deep_irl.data import DatasetError
+    from deep_irl.envs.demos import DRIVER_COLLISIONS
+
+    cfg = compose_config(["experiment=highway_drivers"])
+    assert cfg.data.collisions == DRIVER_COLLISIONS == "absorbing"
+    ds, summary = collect_style(
+        "idm", [0.6], episodes=1, seed=0, base=EXPERT_SETTINGS.replace(max_steps=2), collisions="terminal"
+    )
+    assert ds.meta["collisions"] == summary["collisions"] == "terminal"
+    path = tmp_path / "highway_terminal.npz"
+    ds.save(path)
+    cfg = compose_config(["experiment=highway_drivers", f"data.path={path}", "data.densities=[0.6]"])
+    with pytest.raises(DatasetError, match=r"highway_terminal\.npz.*terminal.*--collisions absorbing"):
+        load_data(cfg)
+    cfg.data.collisions = "terminal"
+    assert len(load_data(cfg)) == len(ds)

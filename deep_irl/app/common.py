@@ -87,6 +87,9 @@ def load_data(cfg: DictConfig) -> GridDataset | LatticeDataset:
     speeds = cfg.data.get("target_speeds")
     if speeds is not None:
         check_target_speeds(ds, [float(v) for v in speeds])
+    collisions = cfg.data.get("collisions")
+    if collisions is not None:
+        check_collisions(ds, str(collisions))
     densities = cfg.data.get("densities")
     if densities is not None:
         ds = select_densities(ds, [float(d) for d in densities])
@@ -109,6 +112,19 @@ def check_target_speeds(ds, speeds: list[float]) -> None:
             f"but data.target_speeds={fmt(speeds)}. Recollect it with `python scripts/collect_drivers.py "
             f"--target-speeds {' '.join(f'{x:g}' for x in speeds)}` (docs/highway.md), or train on it as it "
             f"is with data.target_speeds={fmt(have)}."
+        )
+
+
+def check_collisions(ds, rule: str) -> None:
+    """Refuse a driving dataset whose lattices were built with another collision rule
+    (``meta.collisions``; "terminal", highway-env's, before the rule was recorded) than
+    ``data.collisions``: its transitions would not be the ones planned on when driving."""
+    have = str((getattr(ds, "meta", None) or {}).get("collisions") or "terminal")
+    if have != rule:
+        raise DatasetError(
+            f"{ds.source}: its lattices have {have} collision nodes (meta.collisions), but "
+            f"data.collisions={rule}. Recollect it with `python scripts/collect_drivers.py --collisions {rule}` "
+            f"(docs/highway.md), or train on it as it is with data.collisions={have}."
         )
 
 

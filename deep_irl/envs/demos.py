@@ -27,7 +27,14 @@ from deep_irl.envs.drivers import (
     meta_action,
 )
 from deep_irl.envs.driving import ego_facts, expert_policy
-from deep_irl.envs.highway import ACTION_NAMES, EXPERT_SETTINGS, IDLE, HighwaySettings, Lattice, build_lattice
+from deep_irl.envs.highway import (
+    ACTION_NAMES,
+    EXPERT_SETTINGS,
+    IDLE,
+    HighwaySettings,
+    Lattice,
+    settings_lattice,
+)
 
 TRAIN_SEEDS_START = 0
 """Training episodes use seeds 0, 1, ... at every density."""
@@ -42,6 +49,12 @@ lattice's speed layers (V = 5, 150 nodes on 3 lanes). The single source of the s
 (the loader refuses a file whose speeds differ). Why not highway-fast's 20/25/30: in dense traffic
 (density 1.5) the drivers spend 65-70% of their time below 19.5 m/s, which a lattice that cannot
 target less than 20 m/s cannot follow (docs/highway_results.md)."""
+
+DRIVER_COLLISIONS = "absorbing"
+"""The collision rule of the drivers' experiment (deep_irl.envs.highway.COLLISION_RULES): a
+predicted collision absorbs the path until the horizon, so a learned reward cannot prefer one to
+paying its ordinary nodes. Recorded as ``meta.collisions``; ``data.collisions`` of
+conf/data/highway_drivers.yaml mirrors it (the loader refuses a file collected otherwise)."""
 
 HIGHWAY_DEFAULT_TARGET_SPEEDS: tuple[float, ...] = (20.0, 25.0, 30.0)
 """m/s: highway-env's own ``DiscreteMetaAction`` default (a config without ``action.target_speeds``)."""
@@ -58,14 +71,15 @@ def style_settings(
     density: float,
     base: HighwaySettings = EXPERT_SETTINGS,
     target_speeds: Sequence[float] | None = DRIVER_TARGET_SPEEDS,
+    collisions: str = DRIVER_COLLISIONS,
 ) -> HighwaySettings:
-    """``base`` at ``vehicles_density = density``, with the traffic features on and the ego's
+    """``base`` at ``vehicles_density = density``, with the traffic features on, the ego's
     meta-actions tracking ``target_speeds`` (``action: {type: DiscreteMetaAction, target_speeds}``;
-    None: ``base``'s own action config)."""
+    None: ``base``'s own action config) and the lattice's ``collisions`` rule."""
     config = {**dict(base.config), "vehicles_density": float(density)}
     if target_speeds is not None:
         config["action"] = {"type": "DiscreteMetaAction", "target_speeds": [float(v) for v in target_speeds]}
-    return base.replace(config=config, traffic=True)
+    return base.replace(config=config, traffic=True, collisions=collisions)
 
 
 def drive_style(
@@ -93,9 +107,7 @@ def drive_style(
                 dec = planner.decide(env)
                 lat, action = dec.lattice, dec.action
             else:
-                lat = build_lattice(
-                    env, settings.horizon_s, settings.time_quantization, traffic=settings.traffic
-                )
+                lat = settings_lattice(env, settings)
                 action = IDLE  # ignored by the driver model
             _, r, terminated, truncated, info = env.step(action)
             crashed = bool(info.get("crashed", env.unwrapped.vehicle.crashed))
@@ -135,9 +147,11 @@ def collect_style(
     keep_crashed: bool = False,
     progress: Callable[[str], None] | None = None,
     target_speeds: Sequence[float] | None = DRIVER_TARGET_SPEEDS,
+    collisions: str = DRIVER_COLLISIONS,
 ) -> tuple[LatticeDataset, dict]:
     """``episodes`` episodes of ``style`` at each density (seeds seed .. seed + episodes - 1), the
-    ego tracking ``target_speeds`` (:func:`style_settings`; recorded as ``meta.target_speeds``).
+    ego tracking ``target_speeds`` on lattices with the ``collisions`` rule (:func:`style_settings`;
+    recorded as ``meta.target_speeds`` and ``meta.collisions``).
 
     Returns the dataset (``extras``: episode, seed, density, step, speed, speed_index, lane,
     crashed, reward, root, root_terminal, ambiguous, unavailable, n_real, grid_shape) and a
@@ -148,7 +162,7 @@ def collect_style(
     crashed_eps: dict[str, list[int]] = {}
     n_ep = 0
     for d in densities:
-        settings = style_settings(d, base, target_speeds)
+        settings = style_settings(d, base, target_speeds, collisions)
         crashed_eps[str(float(d))] = []
         for k in range(episodes):
             s = seed + k
@@ -185,6 +199,7 @@ def collect_style(
         "unavailable_rate": float(np.mean([r["unavailable"] for r in rows])),
         "action_share": {n: float(np.mean(actions == a)) for a, n in enumerate(ACTION_NAMES)},
         "target_speeds": list(target_speeds_of(env_config)),
+        "collisions": collisions,
         "wall_s": time.perf_counter() - t0,
     }
     ds.meta = {
@@ -195,6 +210,7 @@ def collect_style(
         "env_id": base.env_id,
         "env_config": env_config,
         "target_speeds": list(target_speeds_of(env_config)),
+        "collisions": collisions,
         "densities": [float(d) for d in densities],
         "seeds": list(range(seed, seed + episodes)),
         "seeds_note": "every density uses these seeds; evaluation seeds start at "
@@ -286,7 +302,7 @@ class RecordingExpert:
             install_driver(env, self.style)
         s = self.settings
         self._pending = (
-            build_lattice(env, s.horizon_s, s.time_quantization, traffic=s.traffic),
+            settings_lattice(env, s),
             EgoSnapshot.of(env),
         )
         return IDLE

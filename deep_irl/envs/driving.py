@@ -38,9 +38,8 @@ from deep_irl.envs.highway import (
     SLOWER,
     HighwaySettings,
     Lattice,
-    build_lattice,
     make_env,
-    time_quantization,
+    settings_lattice,
 )
 from deep_irl.envs.traffic import leader_headway
 from deep_irl.mdp import TabularMDP
@@ -113,9 +112,7 @@ class LatticePlanner:
 
     def lattice(self, env: Any) -> Lattice:
         """The lattice at the env's current state."""
-        return build_lattice(
-            env, self.settings.horizon_s, time_quantization(env, self.settings), self.settings.traffic
-        )
+        return settings_lattice(env, self.settings)
 
     def reward(self, lattice: Lattice) -> np.ndarray:
         """The reward planned with: (S,) from ``reward_fn`` or the env's (A, S) / (S,)."""

@@ -13,7 +13,10 @@ the finite MDP of ``highway_env.envs.common.finite_mdp.finite_mdp``, rebuilt her
 * transitions: ``finite_mdp.transition_model`` itself (every action advances j by one; lane
   changes move i by -1 / +1; FASTER / SLOWER move h by +1 / -1 only at j = 0; all clipped to
   the grid).
-* terminal: collision nodes (TTC grid == 1) or the last time step j = T - 1.
+* terminal: collision nodes (TTC grid == 1) or the last time step j = T - 1. With the
+  ``absorbing`` collision rule (:data:`COLLISION_RULES`) a collision node before the last step is
+  not terminal: it keeps its node (every action leads back to it, only IDLE is offered) until the
+  horizon, so that every path from the root is T nodes long.
 * available: at the root, exactly ``env.action_type.get_available_actions()``; elsewhere the
   same rule applied to the node (IDLE always; a lane change if that lane exists; FASTER / SLOWER
   only at j = 0 and not at the top / bottom speed: later they would be copies of IDLE).
@@ -77,6 +80,21 @@ DRIVER_FEATURE_NAMES: tuple[str, ...] = FEATURE_NAMES + TRAFFIC_FEATURE_NAMES
 
 DEFAULT_HORIZON_S = 10.0
 
+COLLISION_RULES: tuple[str, ...] = ("terminal", "absorbing")
+"""What a predicted collision node is on the lattice (docs/highway.md "Collision nodes"):
+
+* ``terminal`` (highway-env's finite MDP): the path ends there and collects nothing after it.
+  Right for the environment's own reward, which is >= 0 on every node but a collision, so ending
+  early is a loss.
+* ``absorbing``: the path stays in the collision node (a self-loop; only IDLE) until the horizon
+  and collects its reward at every remaining step. Every path from the root then has the same
+  length, so adding a constant to a *learned* reward changes no decision. Under ``terminal`` a
+  learned reward that is negative on ordinary nodes makes an early predicted collision a way out
+  of paying them: measured on the drivers' experiment at density 1.5, the reward learned from
+  IDM chose FASTER towards a slower leader 15 m ahead because the collision node ended the sum
+  (docs/highway_results.md).
+"""
+
 EXPERT_ENV_CONFIG: dict[str, Any] = {
     "simulation_frequency": 15,
     "vehicles_density": 0.6,
@@ -84,6 +102,12 @@ EXPERT_ENV_CONFIG: dict[str, Any] = {
 """highway-env config overrides for the lattice expert on highway-fast-v0: it crashed in 1 of 100
 episodes (seeds 0-99) with these, 7 of 50 with simulation_frequency 15 alone (docs/highway.md has
 the measurements and the command). Kept in sync with conf/collect_highway.yaml."""
+
+
+def check_collision_rule(rule: str) -> None:
+    """Raise a ValueError naming the rules unless ``rule`` is one of :data:`COLLISION_RULES`."""
+    if rule not in COLLISION_RULES:
+        raise ValueError(f"unknown collision rule {rule!r}: expected one of {', '.join(COLLISION_RULES)}")
 
 
 @dataclass(frozen=True)
@@ -98,6 +122,7 @@ class HighwaySettings:
             ``to_finite_mdp``).
         max_steps: cap on decisions per episode (None: the env's own duration).
         traffic: add the traffic node features (:data:`DRIVER_FEATURE_NAMES`) to the lattice.
+        collisions: what a predicted collision node is, one of :data:`COLLISION_RULES`.
     """
 
     env_id: str = "highway-fast-v0"
@@ -106,6 +131,10 @@ class HighwaySettings:
     time_quantization: float | None = None
     max_steps: int | None = None
     traffic: bool = False
+    collisions: str = "terminal"
+
+    def __post_init__(self) -> None:
+        check_collision_rule(self.collisions)
 
     def replace(self, **changes: Any) -> HighwaySettings:
         """A copy with some fields changed."""
@@ -116,6 +145,7 @@ class HighwaySettings:
             "time_quantization": self.time_quantization,
             "max_steps": self.max_steps,
             "traffic": self.traffic,
+            "collisions": self.collisions,
         }
         kw.update(changes)
         return HighwaySettings(**kw)
@@ -371,6 +401,7 @@ def build_lattice(
     horizon_s: float = DEFAULT_HORIZON_S,
     quantization: float | None = None,
     traffic: bool = False,
+    collisions: str = "terminal",
 ) -> Lattice:
     """The TTC lattice of ``env``'s current state (a gym env or its unwrapped highway-env).
 
@@ -380,7 +411,9 @@ def build_lattice(
         quantization: seconds per step; None: 1 / policy_frequency.
         traffic: append the traffic features (deep_irl.envs.traffic; names
             :data:`DRIVER_FEATURE_NAMES`).
+        collisions: ``terminal`` or ``absorbing`` (:data:`COLLISION_RULES`).
     """
+    check_collision_rule(collisions)
     u = env.unwrapped
     actions = getattr(u.action_type, "actions", None)
     if actions is None or tuple(actions[k] for k in range(len(actions))) != ACTION_NAMES:
@@ -400,15 +433,18 @@ def build_lattice(
     root_av = np.zeros(N_ACTIONS, dtype=bool)
     root_av[list(u.action_type.get_available_actions())] = True
     available[root] = root_av
+    next_state = transition_table(shape)  # type: ignore[arg-type]
     terminal = (grid == 1).reshape(-1).copy()
     terminal |= np.arange(grid.size) % shape[2] == shape[2] - 1
+    if collisions == "absorbing":
+        next_state, available, terminal = absorb_collisions(next_state, available, grid, root)
     state_r, action_r = lattice_reward(grid, u.config)
     features, names = node_features(grid), FEATURE_NAMES
     if traffic:
         extra = traffic_features(env, shape, np.asarray(ego.target_speeds), dt)  # type: ignore[arg-type]
         features, names = np.concatenate([features, extra], axis=1), DRIVER_FEATURE_NAMES
     return Lattice(
-        next_state=transition_table(shape),  # type: ignore[arg-type]
+        next_state=next_state,
         available=available,
         terminal=terminal,
         features=features,
@@ -419,6 +455,34 @@ def build_lattice(
         grid=grid,
         speeds=np.asarray(ego.target_speeds, dtype=np.float64),
         n_real=int(grid.size),
+    )
+
+
+def absorb_collisions(
+    next_state: np.ndarray, available: np.ndarray, grid: np.ndarray, root: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The ``absorbing`` collision rule: (next_state, available, terminal) of a TTC lattice whose
+    collision nodes (grid == 1) before the last step loop on themselves with IDLE only; the last
+    step stays terminal. The root keeps its transitions (a decision is made there even when a
+    collision is predicted within the first step)."""
+    T = grid.shape[2]
+    last = np.arange(grid.size) % T == T - 1
+    absorb = (grid == 1).reshape(-1) & ~last
+    absorb[root] = False
+    nodes = np.flatnonzero(absorb)
+    next_state = next_state.copy()
+    available = available.copy()
+    next_state[nodes, :] = nodes[:, None]
+    available[nodes, :] = False
+    available[nodes, IDLE] = True
+    terminal = last | ((grid == 1).reshape(-1) & ~absorb)
+    return next_state, available, terminal
+
+
+def settings_lattice(env: Any, settings: HighwaySettings) -> Lattice:
+    """:func:`build_lattice` with everything ``settings`` says (horizon, step, traffic, collisions)."""
+    return build_lattice(
+        env, settings.horizon_s, time_quantization(env, settings), settings.traffic, settings.collisions
     )
 
 

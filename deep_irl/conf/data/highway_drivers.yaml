@@ -11,3 +11,6 @@ densities: [0.6, 1.0]    # train on the decisions collected at these vehicles_de
 target_speeds: [10, 15, 20, 25, 30]   # m/s, the ego's meta-action target speeds the file must have been
                          # collected with (meta.target_speeds; the loader refuses others): the lattice's
                          # speed layers. Mirrors deep_irl.envs.demos.DRIVER_TARGET_SPEEDS (docs/highway.md)
+collisions: absorbing     # the lattices' collision rule the file must have been collected with
+                         # (meta.collisions; deep_irl.envs.highway.COLLISION_RULES): a predicted collision
+                         # absorbs the path until the horizon. Mirrors deep_irl.envs.demos.DRIVER_COLLISIONS
