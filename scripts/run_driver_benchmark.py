@@ -118,20 +118,26 @@ class ClassifierPolicy:
 
 
 def check_run_speeds(rd: Path) -> None:
-    """A trained run in the runs dir must have been trained with the current target speeds (the
-    benchmark reuses runs it finds): refuse one from an earlier setting."""
+    """A trained run in the runs dir must have been trained with the current target speeds and
+    collision rule (the benchmark reuses runs it finds): refuse one from an earlier setting."""
     from omegaconf import OmegaConf
 
-    from deep_irl.envs.demos import DRIVER_TARGET_SPEEDS
+    from deep_irl.envs.demos import DRIVER_COLLISIONS, DRIVER_TARGET_SPEEDS
 
     cfg_path = rd / "config.yaml"
     if not cfg_path.exists():
         return
-    have = OmegaConf.load(cfg_path).data.get("target_speeds")
+    data = OmegaConf.load(cfg_path).data
+    have = data.get("target_speeds")
     if have is None or [float(v) for v in have] != list(DRIVER_TARGET_SPEEDS):
         raise SystemExit(
             f"{rd} was trained with data.target_speeds={have} (null: before the setting existed, "
             f"20/25/30 m/s), not {list(DRIVER_TARGET_SPEEDS)}: use a fresh --runs-dir"
+        )
+    rule = data.get("collisions") or "terminal"
+    if rule != DRIVER_COLLISIONS:
+        raise SystemExit(
+            f"{rd} was trained on lattices with {rule} collision nodes, not {DRIVER_COLLISIONS}: use a fresh --runs-dir"
         )
 
 
@@ -140,8 +146,12 @@ def cell_path(job: dict) -> Path:
     style = job["style"] or "shared"
     from deep_irl.envs.demos import style_settings, target_speeds_of
 
-    speeds = "-".join(f"{v:g}" for v in target_speeds_of(style_settings(job["density"]).config))
-    key = f"d{job['density']}_{job['kind']}_{style}_s{job['seed']}_n{job['episodes']}_m{job['max_steps']}_v{speeds}"
+    settings = style_settings(job["density"])
+    speeds = "-".join(f"{v:g}" for v in target_speeds_of(settings.config))
+    key = (
+        f"d{job['density']}_{job['kind']}_{style}_s{job['seed']}_n{job['episodes']}_m{job['max_steps']}"
+        f"_v{speeds}_c{settings.collisions}"
+    )
     return Path(job["runs_dir"]) / "cells" / f"{key}.pkl"
 
 
@@ -249,6 +259,7 @@ def main(argv: list[str] | None = None) -> None:
         default=None,
         help="a highway_drivers.json of an earlier run: the doc gets a before/after section against it",
     )
+    ap.add_argument("--before-note", default=None, help="what else differs from --before (shown in the doc)")
     args = ap.parse_args(argv)
     out = Path(args.out)
     before = json.loads(Path(args.before).read_text()) if args.before else None
@@ -331,6 +342,7 @@ def main(argv: list[str] | None = None) -> None:
     doc = {
         "args": vars(args),
         "target_speeds": list(target_speeds_of(style_settings(1.0).config)),
+        "collisions": style_settings(1.0).collisions,
         "episodes": {str(k): v for k, v in eps.items()},
         "rows": rows,
         "ranking": ranking,
@@ -396,6 +408,14 @@ def render(doc: dict, before: dict | None = None) -> str:
         cmd += f" --workers {a['workers']}"
     if a.get("train"):
         cmd += " --train " + " ".join(a["train"])
+    runs = Path(a.get("runs_dir") or "")
+    if runs.name and runs.name != "benchmarks":
+        cmd += f" --runs-dir outputs/{runs.name}"
+    if a.get("before"):
+        cmd += f" --before docs/{Path(a['before']).name}"
+    if a.get("before_note"):
+        cmd += ' --before-note "..."'
+    cmd = "OMP_NUM_THREADS=1 " + cmd
     lines = [
         "# Highway: rewards learned from highway-env's own drivers, in traffic never seen",
         "",
@@ -406,6 +426,11 @@ def render(doc: dict, before: dict | None = None) -> str:
         + (
             f"Ego target speeds (the lattice's speed layers): {', '.join(f'{v:g}' for v in doc['target_speeds'])} m/s. "
             if doc.get("target_speeds")
+            else ""
+        )
+        + (
+            f'Collision nodes: {doc["collisions"]} (docs/highway.md, "Collision nodes"). '
+            if doc.get("collisions")
             else ""
         )
         + "Styles: highway-env's `IDMVehicle`, "
@@ -502,12 +527,24 @@ def compare_lines(before: dict, after: dict) -> list[str]:
         ("mean_headway", "headway", "{:.2f}"),
         ("agreement", "agree", "{:.2f}"),
     ]
+    changes = []
+    speeds = (before.get("target_speeds", [20.0, 25.0, 30.0]), after.get("target_speeds"))
+    if speeds[0] != speeds[1]:
+        changes.append(f"target speeds {speeds[0]} → {speeds[1]} m/s")
+    rules = (before.get("collisions", "terminal"), after.get("collisions", "terminal"))
+    if rules[0] != rules[1]:
+        changes.append(f"collision nodes {rules[0]} → {rules[1]}")
+    note = after["args"].get("before_note")
     lines = [
-        "## Before / after: lattice target speeds",
+        "## Before / after: " + (", ".join(changes) or "the same settings"),
         "",
-        f"Before: target speeds {before.get('target_speeds', [20.0, 25.0, 30.0])} m/s; after: "
-        f"{after.get('target_speeds')} m/s (same seeds, episodes and training settings). Each entry: "
-        "before → after, mean over training seeds for learned and BC.",
+        f"Before: {Path(before['args'].get('runs_dir', 'an earlier run')).name}; after: this run"
+        + (f" ({note})" if note else "")
+        + ". Both drove the evaluation seeds 100000.. (episodes per density: before "
+        + ", ".join(f"{k}: {v}" for k, v in before.get("episodes", {}).items())
+        + "; after "
+        + ", ".join(f"{k}: {v}" for k, v in after.get("episodes", {}).items())
+        + "). Each entry: before → after, mean over training seeds for learned and BC.",
         "",
         "| style | density | policy | " + " | ".join(m[1] for m in measures) + " |",
         "|---|---|---|" + "---|" * len(measures),
