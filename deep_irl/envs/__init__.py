@@ -19,6 +19,7 @@ from deep_irl.envs.driving import (
 )
 from deep_irl.envs.highway import (
     ACTION_NAMES,
+    COLLISION_RULES,
     EXPERT_ENV_CONFIG,
     EXPERT_SETTINGS,
     FEATURE_NAMES,
@@ -28,12 +29,14 @@ from deep_irl.envs.highway import (
     lattices_to_mdp,
     make_env,
     node_features,
+    settings_lattice,
     stack_features,
     stack_rewards,
 )
 
 __all__ = [
     "ACTION_NAMES",
+    "COLLISION_RULES",
     "EXPERT_ENV_CONFIG",
     "EXPERT_SETTINGS",
     "FEATURE_NAMES",
@@ -52,6 +55,7 @@ __all__ = [
     "plan_root",
     "record_episode",
     "run_episode",
+    "settings_lattice",
     "stack_features",
     "stack_rewards",
 ]
