@@ -31,6 +31,7 @@ def one(
     out: str,
     speeds: list[float],
     collisions: str,
+    lane_changes: str,
 ) -> dict:
     from deep_irl.envs.demos import collect_style
 
@@ -42,6 +43,7 @@ def one(
         progress=lambda m: print(m, flush=True),
         target_speeds=speeds,
         collisions=collisions,
+        lane_changes=lane_changes,
     )
     ds.validate()
     path = Path(out) / f"highway_{style}.npz"
@@ -60,8 +62,8 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", default=str(ROOT / "deep_irl" / "datasets"))
     ap.add_argument("--workers", type=int, default=1)
-    from deep_irl.envs.demos import DRIVER_COLLISIONS, DRIVER_TARGET_SPEEDS
-    from deep_irl.envs.highway import COLLISION_RULES
+    from deep_irl.envs.demos import DRIVER_COLLISIONS, DRIVER_LANE_CHANGES, DRIVER_TARGET_SPEEDS
+    from deep_irl.envs.highway import COLLISION_RULES, LANE_CHANGE_RULES
 
     ap.add_argument(
         "--target-speeds",
@@ -76,10 +78,25 @@ def main(argv: list[str] | None = None) -> None:
         default=DRIVER_COLLISIONS,
         help="the lattices' collision rule (deep_irl.envs.highway.COLLISION_RULES)",
     )
+    ap.add_argument(
+        "--lane-changes",
+        choices=LANE_CHANGE_RULES,
+        default=DRIVER_LANE_CHANGES,
+        help="the lattices' lane-change rule (deep_irl.envs.highway.LANE_CHANGE_RULES)",
+    )
     args = ap.parse_args(argv)
     Path(args.out).mkdir(parents=True, exist_ok=True)
     jobs = [
-        (s, args.densities, args.episodes, args.seed, args.out, args.target_speeds, args.collisions)
+        (
+            s,
+            args.densities,
+            args.episodes,
+            args.seed,
+            args.out,
+            args.target_speeds,
+            args.collisions,
+            args.lane_changes,
+        )
         for s in args.styles
     ]
     if args.workers > 1:

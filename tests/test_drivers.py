@@ -271,6 +271,7 @@ def test_eval_drives_with_the_datasets_target_speeds():
     assert target_speeds_of(dict(settings.config)) == DRIVER_TARGET_SPEEDS and style == "idm"
     assert settings.config["vehicles_density"] == 1.5 and settings.traffic
     assert ds.meta["collisions"] == settings.collisions == "absorbing"  # planned as it was collected
+    assert ds.meta["lane_changes"] == settings.lane_changes == "root"
 
 
 # ---------------------------------------------------------------------- the collision rule
@@ -340,7 +341,58 @@ def test_loader_refuses_a_dataset_with_another_collision_rule(tmp_path):
     path = tmp_path / "highway_terminal.npz"
     ds.save(path)
     cfg = compose_config(["experiment=highway_drivers", f"data.path={path}", "data.densities=[0.6]"])
-    with pytest.raises(DatasetError, match=r"highway_terminal\.npz.*terminal.*--collisions absorbing"):
+    with pytest.raises(
+        DatasetError, match=r"highway_terminal\.npz.*collisions=terminal.*--collisions absorbing"
+    ):
         load_data(cfg)
     cfg.data.collisions = "terminal"
+    assert len(load_data(cfg)) == len(ds)
+
+
+# ---------------------------------------------------------------------- the lane-change rule
+def test_root_lane_changes_only_remove_later_lane_changes_and_leave_the_driver_alone():
+    """Under ``lane_changes="root"`` a lattice path changes lane at the root only: the lattice is
+    the ``any`` one with LANE_LEFT / LANE_RIGHT removed at j > 0 (features, transitions, terminal
+    and the root's actions unchanged), and a driver model, which never plans on the lattice, makes
+    the same decisions (so its data differ by availability only)."""
+    from deep_irl.envs.highway import LANE_CHANGE_RULES
+
+    assert LANE_CHANGE_RULES == ("any", "root")
+    runs = {}
+    for rule in LANE_CHANGE_RULES:
+        settings = style_settings(1.0, lane_changes=rule).replace(max_steps=3)
+        runs[rule] = drive_style("idm", settings, seed=5)
+    (lat_any, rows_any, _), (lat_root, rows_root, _) = runs["any"], runs["root"]
+    assert [r["action"] for r in rows_any] == [r["action"] for r in rows_root]
+    for a, b in zip(lat_any, lat_root, strict=True):
+        np.testing.assert_array_equal(a.features, b.features)
+        np.testing.assert_array_equal(a.next_state, b.next_state)
+        np.testing.assert_array_equal(a.terminal, b.terminal)
+        later = np.arange(a.n_states) % a.horizon > 0
+        lanes = [LANE_LEFT, LANE_RIGHT]
+        assert not b.available[later][:, lanes].any() and a.available[later][:, lanes].any()
+        keep = np.ones_like(a.available)
+        keep[np.ix_(later, lanes)] = False
+        np.testing.assert_array_equal(a.available & keep, b.available)
+    with pytest.raises(ValueError, match="unknown lane-change rule 'never'.*any, root"):
+        style_settings(1.0, lane_changes="never")
+
+
+def test_loader_refuses_a_dataset_with_another_lane_change_rule(tmp_path):
+    from deep_irl.app.common import load_data
+    from deep_irl.app.train import compose_config
+    from deep_irl.data import DatasetError
+    from deep_irl.envs.demos import DRIVER_LANE_CHANGES
+
+    assert compose_config(["experiment=highway_drivers"]).data.lane_changes == DRIVER_LANE_CHANGES == "root"
+    ds, summary = collect_style(
+        "idm", [0.6], episodes=1, seed=0, base=EXPERT_SETTINGS.replace(max_steps=2), lane_changes="any"
+    )
+    assert ds.meta["lane_changes"] == summary["lane_changes"] == "any"
+    path = tmp_path / "highway_any.npz"
+    ds.save(path)
+    cfg = compose_config(["experiment=highway_drivers", f"data.path={path}", "data.densities=[0.6]"])
+    with pytest.raises(DatasetError, match=r"highway_any\.npz.*lane_changes=any.*--lane-changes root"):
+        load_data(cfg)
+    cfg.data.lane_changes = "any"
     assert len(load_data(cfg)) == len(ds)

@@ -87,9 +87,7 @@ def load_data(cfg: DictConfig) -> GridDataset | LatticeDataset:
     speeds = cfg.data.get("target_speeds")
     if speeds is not None:
         check_target_speeds(ds, [float(v) for v in speeds])
-    collisions = cfg.data.get("collisions")
-    if collisions is not None:
-        check_collisions(ds, str(collisions))
+    check_lattice_rules(ds, cfg.data)
     densities = cfg.data.get("densities")
     if densities is not None:
         ds = select_densities(ds, [float(d) for d in densities])
@@ -115,17 +113,28 @@ def check_target_speeds(ds, speeds: list[float]) -> None:
         )
 
 
-def check_collisions(ds, rule: str) -> None:
-    """Refuse a driving dataset whose lattices were built with another collision rule
-    (``meta.collisions``; "terminal", highway-env's, before the rule was recorded) than
-    ``data.collisions``: its transitions would not be the ones planned on when driving."""
-    have = str((getattr(ds, "meta", None) or {}).get("collisions") or "terminal")
-    if have != rule:
-        raise DatasetError(
-            f"{ds.source}: its lattices have {have} collision nodes (meta.collisions), but "
-            f"data.collisions={rule}. Recollect it with `python scripts/collect_drivers.py --collisions {rule}` "
-            f"(docs/highway.md), or train on it as it is with data.collisions={have}."
-        )
+LATTICE_RULES: dict[str, str] = {"collisions": "terminal", "lane_changes": "any"}
+"""The lattice rules a driving dataset records in ``meta`` (deep_irl.envs.highway
+COLLISION_RULES / LANE_CHANGE_RULES), each with the value of files that predate it."""
+
+
+def check_lattice_rules(ds, data_cfg) -> None:
+    """Refuse a driving dataset whose lattices were built under another rule than ``data.<rule>``
+    (``data.collisions``, ``data.lane_changes``; unset: not checked): its transitions would not
+    be the ones planned on when driving."""
+    meta = getattr(ds, "meta", None) or {}
+    for key, before in LATTICE_RULES.items():
+        want = data_cfg.get(key)
+        if want is None:
+            continue
+        have = str(meta.get(key) or before)
+        if have != str(want):
+            flag = key.replace("_", "-")
+            raise DatasetError(
+                f"{ds.source}: its lattices were built with {key}={have} (meta.{key}), but "
+                f"data.{key}={want}. Recollect it with `python scripts/collect_drivers.py --{flag} {want}` "
+                f"(docs/highway.md), or train on it as it is with data.{key}={have}."
+            )
 
 
 def select_densities(ds, densities: list[float]):

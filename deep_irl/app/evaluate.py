@@ -20,6 +20,7 @@ from omegaconf import DictConfig
 
 from deep_irl.app.common import (
     CONF_DIR,
+    LATTICE_RULES,
     checkpoint_path,
     display_path,
     load_data,
@@ -91,9 +92,9 @@ def run_eval(cfg: DictConfig) -> dict:
 def driving_settings(d: DictConfig, ds: LatticeDataset):
     """(HighwaySettings, expert style) for closed-loop driving: the dataset's env id and config
     (meta.env_id / env_config), overridden by driving.env_id / density / simulation_frequency; the
-    traffic features on when the dataset has them; the lattice's collision rule the dataset was
-    collected with (meta.collisions, "terminal" before it was recorded); the style from
-    driving.style or meta.style."""
+    traffic features on when the dataset has them; the lattice rules the dataset was collected
+    with (meta.collisions / meta.lane_changes, highway-env's before they were recorded); the style
+    from driving.style or meta.style."""
     from deep_irl.envs.highway import DRIVER_FEATURE_NAMES, EXPERT_SETTINGS, HighwaySettings
 
     meta = ds.meta or {}
@@ -107,7 +108,8 @@ def driving_settings(d: DictConfig, ds: LatticeDataset):
         config=config,
         horizon_s=float(meta.get("horizon_s") or EXPERT_SETTINGS.horizon_s),
         traffic=tuple(ds.feature_names) == DRIVER_FEATURE_NAMES,
-        collisions=str(meta.get("collisions") or "terminal"),
+        collisions=str(meta.get("collisions") or LATTICE_RULES["collisions"]),
+        lane_changes=str(meta.get("lane_changes") or LATTICE_RULES["lane_changes"]),
         max_steps=None if d.get("max_steps") is None else int(d.max_steps),
     )
     return settings, str(d.get("style") or meta.get("style") or "vi")

@@ -56,6 +56,11 @@ predicted collision absorbs the path until the horizon, so a learned reward cann
 paying its ordinary nodes. Recorded as ``meta.collisions``; ``data.collisions`` of
 conf/data/highway_drivers.yaml mirrors it (the loader refuses a file collected otherwise)."""
 
+DRIVER_LANE_CHANGES = "root"
+"""The lane-change rule of the drivers' experiment (deep_irl.envs.highway.LANE_CHANGE_RULES): a
+lattice path changes lane at the root only. Recorded as ``meta.lane_changes``;
+``data.lane_changes`` of conf/data/highway_drivers.yaml mirrors it."""
+
 HIGHWAY_DEFAULT_TARGET_SPEEDS: tuple[float, ...] = (20.0, 25.0, 30.0)
 """m/s: highway-env's own ``DiscreteMetaAction`` default (a config without ``action.target_speeds``)."""
 
@@ -72,14 +77,16 @@ def style_settings(
     base: HighwaySettings = EXPERT_SETTINGS,
     target_speeds: Sequence[float] | None = DRIVER_TARGET_SPEEDS,
     collisions: str = DRIVER_COLLISIONS,
+    lane_changes: str = DRIVER_LANE_CHANGES,
 ) -> HighwaySettings:
     """``base`` at ``vehicles_density = density``, with the traffic features on, the ego's
     meta-actions tracking ``target_speeds`` (``action: {type: DiscreteMetaAction, target_speeds}``;
-    None: ``base``'s own action config) and the lattice's ``collisions`` rule."""
+    None: ``base``'s own action config) and the lattice's ``collisions`` and ``lane_changes``
+    rules."""
     config = {**dict(base.config), "vehicles_density": float(density)}
     if target_speeds is not None:
         config["action"] = {"type": "DiscreteMetaAction", "target_speeds": [float(v) for v in target_speeds]}
-    return base.replace(config=config, traffic=True, collisions=collisions)
+    return base.replace(config=config, traffic=True, collisions=collisions, lane_changes=lane_changes)
 
 
 def drive_style(
@@ -148,10 +155,12 @@ def collect_style(
     progress: Callable[[str], None] | None = None,
     target_speeds: Sequence[float] | None = DRIVER_TARGET_SPEEDS,
     collisions: str = DRIVER_COLLISIONS,
+    lane_changes: str = DRIVER_LANE_CHANGES,
 ) -> tuple[LatticeDataset, dict]:
     """``episodes`` episodes of ``style`` at each density (seeds seed .. seed + episodes - 1), the
-    ego tracking ``target_speeds`` on lattices with the ``collisions`` rule (:func:`style_settings`;
-    recorded as ``meta.target_speeds`` and ``meta.collisions``).
+    ego tracking ``target_speeds`` on lattices with the ``collisions`` and ``lane_changes`` rules
+    (:func:`style_settings`; recorded as ``meta.target_speeds``, ``meta.collisions`` and
+    ``meta.lane_changes``).
 
     Returns the dataset (``extras``: episode, seed, density, step, speed, speed_index, lane,
     crashed, reward, root, root_terminal, ambiguous, unavailable, n_real, grid_shape) and a
@@ -162,7 +171,7 @@ def collect_style(
     crashed_eps: dict[str, list[int]] = {}
     n_ep = 0
     for d in densities:
-        settings = style_settings(d, base, target_speeds, collisions)
+        settings = style_settings(d, base, target_speeds, collisions, lane_changes)
         crashed_eps[str(float(d))] = []
         for k in range(episodes):
             s = seed + k
@@ -200,6 +209,7 @@ def collect_style(
         "action_share": {n: float(np.mean(actions == a)) for a, n in enumerate(ACTION_NAMES)},
         "target_speeds": list(target_speeds_of(env_config)),
         "collisions": collisions,
+        "lane_changes": lane_changes,
         "wall_s": time.perf_counter() - t0,
     }
     ds.meta = {
@@ -211,6 +221,7 @@ def collect_style(
         "env_config": env_config,
         "target_speeds": list(target_speeds_of(env_config)),
         "collisions": collisions,
+        "lane_changes": lane_changes,
         "densities": [float(d) for d in densities],
         "seeds": list(range(seed, seed + episodes)),
         "seeds_note": "every density uses these seeds; evaluation seeds start at "

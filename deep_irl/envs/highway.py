@@ -95,6 +95,17 @@ COLLISION_RULES: tuple[str, ...] = ("terminal", "absorbing")
   (docs/highway_results.md).
 """
 
+LANE_CHANGE_RULES: tuple[str, ...] = ("any", "root")
+"""When the lattice lets a path change lane (docs/highway.md "Lane changes"):
+
+* ``any`` (highway-env's finite MDP): at every node, so a plan may weave through the predicted
+  traffic with lane changes seconds ahead;
+* ``root``: at the root only; afterwards a path keeps its lane to the horizon (the policy still
+  re-plans, and may change lane, at every decision). Measured on the drivers' experiment at
+  density 1.5: the crashes left under ``any`` were starts where the best plan after IDLE dodged a
+  predicted collision by lane changes 1-3 s ahead, which the traffic then did not allow.
+"""
+
 EXPERT_ENV_CONFIG: dict[str, Any] = {
     "simulation_frequency": 15,
     "vehicles_density": 0.6,
@@ -110,6 +121,12 @@ def check_collision_rule(rule: str) -> None:
         raise ValueError(f"unknown collision rule {rule!r}: expected one of {', '.join(COLLISION_RULES)}")
 
 
+def check_lane_change_rule(rule: str) -> None:
+    """Raise a ValueError naming the rules unless ``rule`` is one of :data:`LANE_CHANGE_RULES`."""
+    if rule not in LANE_CHANGE_RULES:
+        raise ValueError(f"unknown lane-change rule {rule!r}: expected one of {', '.join(LANE_CHANGE_RULES)}")
+
+
 @dataclass(frozen=True)
 class HighwaySettings:
     """Everything that defines a driving task: env id, config overrides, lattice horizon.
@@ -123,6 +140,7 @@ class HighwaySettings:
         max_steps: cap on decisions per episode (None: the env's own duration).
         traffic: add the traffic node features (:data:`DRIVER_FEATURE_NAMES`) to the lattice.
         collisions: what a predicted collision node is, one of :data:`COLLISION_RULES`.
+        lane_changes: where a path may change lane, one of :data:`LANE_CHANGE_RULES`.
     """
 
     env_id: str = "highway-fast-v0"
@@ -132,9 +150,11 @@ class HighwaySettings:
     max_steps: int | None = None
     traffic: bool = False
     collisions: str = "terminal"
+    lane_changes: str = "any"
 
     def __post_init__(self) -> None:
         check_collision_rule(self.collisions)
+        check_lane_change_rule(self.lane_changes)
 
     def replace(self, **changes: Any) -> HighwaySettings:
         """A copy with some fields changed."""
@@ -146,6 +166,7 @@ class HighwaySettings:
             "max_steps": self.max_steps,
             "traffic": self.traffic,
             "collisions": self.collisions,
+            "lane_changes": self.lane_changes,
         }
         kw.update(changes)
         return HighwaySettings(**kw)
@@ -402,6 +423,7 @@ def build_lattice(
     quantization: float | None = None,
     traffic: bool = False,
     collisions: str = "terminal",
+    lane_changes: str = "any",
 ) -> Lattice:
     """The TTC lattice of ``env``'s current state (a gym env or its unwrapped highway-env).
 
@@ -412,8 +434,10 @@ def build_lattice(
         traffic: append the traffic features (deep_irl.envs.traffic; names
             :data:`DRIVER_FEATURE_NAMES`).
         collisions: ``terminal`` or ``absorbing`` (:data:`COLLISION_RULES`).
+        lane_changes: ``any`` or ``root`` (:data:`LANE_CHANGE_RULES`).
     """
     check_collision_rule(collisions)
+    check_lane_change_rule(lane_changes)
     u = env.unwrapped
     actions = getattr(u.action_type, "actions", None)
     if actions is None or tuple(actions[k] for k in range(len(actions))) != ACTION_NAMES:
@@ -432,6 +456,10 @@ def build_lattice(
     available = availability_table(shape)  # type: ignore[arg-type]
     root_av = np.zeros(N_ACTIONS, dtype=bool)
     root_av[list(u.action_type.get_available_actions())] = True
+    if lane_changes == "root":
+        later = np.arange(grid.size) % shape[2] > 0
+        available[later, LANE_LEFT] = False
+        available[later, LANE_RIGHT] = False
     available[root] = root_av
     next_state = transition_table(shape)  # type: ignore[arg-type]
     terminal = (grid == 1).reshape(-1).copy()
@@ -480,9 +508,14 @@ def absorb_collisions(
 
 
 def settings_lattice(env: Any, settings: HighwaySettings) -> Lattice:
-    """:func:`build_lattice` with everything ``settings`` says (horizon, step, traffic, collisions)."""
+    """:func:`build_lattice` with everything ``settings`` says (horizon, step, traffic, rules)."""
     return build_lattice(
-        env, settings.horizon_s, time_quantization(env, settings), settings.traffic, settings.collisions
+        env,
+        settings.horizon_s,
+        time_quantization(env, settings),
+        settings.traffic,
+        settings.collisions,
+        settings.lane_changes,
     )
 
 

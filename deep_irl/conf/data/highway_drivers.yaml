@@ -14,3 +14,5 @@ target_speeds: [10, 15, 20, 25, 30]   # m/s, the ego's meta-action target speeds
 collisions: absorbing     # the lattices' collision rule the file must have been collected with
                          # (meta.collisions; deep_irl.envs.highway.COLLISION_RULES): a predicted collision
                          # absorbs the path until the horizon. Mirrors deep_irl.envs.demos.DRIVER_COLLISIONS
+lane_changes: root        # the lattices' lane-change rule (meta.lane_changes; LANE_CHANGE_RULES): a path changes
+                         # lane at the root only. Mirrors deep_irl.envs.demos.DRIVER_LANE_CHANGES
