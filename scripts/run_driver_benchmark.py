@@ -122,7 +122,7 @@ def check_run_speeds(rd: Path) -> None:
     collision rule (the benchmark reuses runs it finds): refuse one from an earlier setting."""
     from omegaconf import OmegaConf
 
-    from deep_irl.envs.demos import DRIVER_COLLISIONS, DRIVER_TARGET_SPEEDS
+    from deep_irl.envs.demos import DRIVER_COLLISIONS, DRIVER_LANE_CHANGES, DRIVER_TARGET_SPEEDS
 
     cfg_path = rd / "config.yaml"
     if not cfg_path.exists():
@@ -134,10 +134,11 @@ def check_run_speeds(rd: Path) -> None:
             f"{rd} was trained with data.target_speeds={have} (null: before the setting existed, "
             f"20/25/30 m/s), not {list(DRIVER_TARGET_SPEEDS)}: use a fresh --runs-dir"
         )
-    rule = data.get("collisions") or "terminal"
-    if rule != DRIVER_COLLISIONS:
+    rules = (data.get("collisions") or "terminal", data.get("lane_changes") or "any")
+    if rules != (DRIVER_COLLISIONS, DRIVER_LANE_CHANGES):
         raise SystemExit(
-            f"{rd} was trained on lattices with {rule} collision nodes, not {DRIVER_COLLISIONS}: use a fresh --runs-dir"
+            f"{rd} was trained on lattices with collisions={rules[0]}, lane_changes={rules[1]}, not "
+            f"{DRIVER_COLLISIONS}, {DRIVER_LANE_CHANGES}: use a fresh --runs-dir"
         )
 
 
@@ -150,7 +151,7 @@ def cell_path(job: dict) -> Path:
     speeds = "-".join(f"{v:g}" for v in target_speeds_of(settings.config))
     key = (
         f"d{job['density']}_{job['kind']}_{style}_s{job['seed']}_n{job['episodes']}_m{job['max_steps']}"
-        f"_v{speeds}_c{settings.collisions}"
+        f"_v{speeds}_c{settings.collisions}_l{settings.lane_changes}"
     )
     return Path(job["runs_dir"]) / "cells" / f"{key}.pkl"
 
@@ -343,6 +344,7 @@ def main(argv: list[str] | None = None) -> None:
         "args": vars(args),
         "target_speeds": list(target_speeds_of(style_settings(1.0).config)),
         "collisions": style_settings(1.0).collisions,
+        "lane_changes": style_settings(1.0).lane_changes,
         "episodes": {str(k): v for k, v in eps.items()},
         "rows": rows,
         "ranking": ranking,
@@ -429,7 +431,8 @@ def render(doc: dict, before: dict | None = None) -> str:
             else ""
         )
         + (
-            f'Collision nodes: {doc["collisions"]} (docs/highway.md, "Collision nodes"). '
+            f"Collision nodes: {doc['collisions']}; lane changes: {doc.get('lane_changes', 'any')} "
+            '(docs/highway.md, "Collision nodes", "Lane changes"). '
             if doc.get("collisions")
             else ""
         )
@@ -534,6 +537,9 @@ def compare_lines(before: dict, after: dict) -> list[str]:
     rules = (before.get("collisions", "terminal"), after.get("collisions", "terminal"))
     if rules[0] != rules[1]:
         changes.append(f"collision nodes {rules[0]} → {rules[1]}")
+    lanes = (before.get("lane_changes", "any"), after.get("lane_changes", "any"))
+    if lanes[0] != lanes[1]:
+        changes.append(f"lane changes {lanes[0]} → {lanes[1]}")
     note = after["args"].get("before_note")
     lines = [
         "## Before / after: " + (", ".join(changes) or "the same settings"),
