@@ -326,29 +326,6 @@ def test_unknown_collision_rule_is_refused():
         style_settings(1.0, collisions="crash")
 
 
-def test_loader_refuses_a_dataset_with_another_collision_rule(tmp_path):
-    from deep_irl.app.common import load_data
-    from deep_irl.app.train import compose_config
-    from deep_irl.data import DatasetError
-    from deep_irl.envs.demos import DRIVER_COLLISIONS
-
-    cfg = compose_config(["experiment=highway_drivers"])
-    assert cfg.data.collisions == DRIVER_COLLISIONS == "absorbing"
-    ds, summary = collect_style(
-        "idm", [0.6], episodes=1, seed=0, base=EXPERT_SETTINGS.replace(max_steps=2), collisions="terminal"
-    )
-    assert ds.meta["collisions"] == summary["collisions"] == "terminal"
-    path = tmp_path / "highway_terminal.npz"
-    ds.save(path)
-    cfg = compose_config(["experiment=highway_drivers", f"data.path={path}", "data.densities=[0.6]"])
-    with pytest.raises(
-        DatasetError, match=r"highway_terminal\.npz.*collisions=terminal.*--collisions absorbing"
-    ):
-        load_data(cfg)
-    cfg.data.collisions = "terminal"
-    assert len(load_data(cfg)) == len(ds)
-
-
 # ---------------------------------------------------------------------- the lane-change rule
 def test_root_lane_changes_only_remove_later_lane_changes_and_leave_the_driver_alone():
     """Under ``lane_changes="root"`` a lattice path changes lane at the root only: the lattice is
@@ -378,21 +355,29 @@ def test_root_lane_changes_only_remove_later_lane_changes_and_leave_the_driver_a
         style_settings(1.0, lane_changes="never")
 
 
-def test_loader_refuses_a_dataset_with_another_lane_change_rule(tmp_path):
+@pytest.mark.parametrize(
+    "key, driver_rule, other",
+    [("collisions", "absorbing", "terminal"), ("lane_changes", "root", "any")],
+)
+def test_loader_refuses_a_dataset_with_another_lattice_rule(tmp_path, key, driver_rule, other):
+    """data.collisions / data.lane_changes mirror the drivers' constants; a file collected under
+    the other rule is refused, naming the file, the rule and the fix, and loads once the config
+    says its rule."""
     from deep_irl.app.common import load_data
     from deep_irl.app.train import compose_config
     from deep_irl.data import DatasetError
-    from deep_irl.envs.demos import DRIVER_LANE_CHANGES
+    from deep_irl.envs import demos
 
-    assert compose_config(["experiment=highway_drivers"]).data.lane_changes == DRIVER_LANE_CHANGES == "root"
-    ds, summary = collect_style(
-        "idm", [0.6], episodes=1, seed=0, base=EXPERT_SETTINGS.replace(max_steps=2), lane_changes="any"
-    )
-    assert ds.meta["lane_changes"] == summary["lane_changes"] == "any"
-    path = tmp_path / "highway_any.npz"
+    constant = {"collisions": demos.DRIVER_COLLISIONS, "lane_changes": demos.DRIVER_LANE_CHANGES}[key]
+    assert compose_config(["experiment=highway_drivers"]).data[key] == constant == driver_rule
+    base = EXPERT_SETTINGS.replace(max_steps=2)
+    ds, summary = collect_style("idm", [0.6], episodes=1, seed=0, base=base, **{key: other})
+    assert ds.meta[key] == summary[key] == other
+    path = tmp_path / f"highway_{other}.npz"
     ds.save(path)
     cfg = compose_config(["experiment=highway_drivers", f"data.path={path}", "data.densities=[0.6]"])
-    with pytest.raises(DatasetError, match=r"highway_any\.npz.*lane_changes=any.*--lane-changes root"):
+    flag = key.replace("_", "-")
+    with pytest.raises(DatasetError, match=rf"highway_{other}\.npz.*{key}={other}.*--{flag} {driver_rule}"):
         load_data(cfg)
-    cfg.data.lane_changes = "any"
+    cfg.data[key] = other
     assert len(load_data(cfg)) == len(ds)
