@@ -115,16 +115,15 @@ episodes (seeds 0-99) with these, 7 of 50 with simulation_frequency 15 alone (do
 the measurements and the command). Kept in sync with conf/collect_highway.yaml."""
 
 
-def check_collision_rule(rule: str) -> None:
-    """Raise a ValueError naming the rules unless ``rule`` is one of :data:`COLLISION_RULES`."""
-    if rule not in COLLISION_RULES:
-        raise ValueError(f"unknown collision rule {rule!r}: expected one of {', '.join(COLLISION_RULES)}")
-
-
-def check_lane_change_rule(rule: str) -> None:
-    """Raise a ValueError naming the rules unless ``rule`` is one of :data:`LANE_CHANGE_RULES`."""
-    if rule not in LANE_CHANGE_RULES:
-        raise ValueError(f"unknown lane-change rule {rule!r}: expected one of {', '.join(LANE_CHANGE_RULES)}")
+def check_lattice_rules(collisions: str, lane_changes: str) -> None:
+    """Raise a ValueError naming the allowed values unless ``collisions`` is one of
+    :data:`COLLISION_RULES` and ``lane_changes`` one of :data:`LANE_CHANGE_RULES`."""
+    for what, rule, allowed in (
+        ("collision", collisions, COLLISION_RULES),
+        ("lane-change", lane_changes, LANE_CHANGE_RULES),
+    ):
+        if rule not in allowed:
+            raise ValueError(f"unknown {what} rule {rule!r}: expected one of {', '.join(allowed)}")
 
 
 @dataclass(frozen=True)
@@ -153,8 +152,7 @@ class HighwaySettings:
     lane_changes: str = "any"
 
     def __post_init__(self) -> None:
-        check_collision_rule(self.collisions)
-        check_lane_change_rule(self.lane_changes)
+        check_lattice_rules(self.collisions, self.lane_changes)
 
     def replace(self, **changes: Any) -> HighwaySettings:
         """A copy with some fields changed."""
@@ -436,8 +434,7 @@ def build_lattice(
         collisions: ``terminal`` or ``absorbing`` (:data:`COLLISION_RULES`).
         lane_changes: ``any`` or ``root`` (:data:`LANE_CHANGE_RULES`).
     """
-    check_collision_rule(collisions)
-    check_lane_change_rule(lane_changes)
+    check_lattice_rules(collisions, lane_changes)
     u = env.unwrapped
     actions = getattr(u.action_type, "actions", None)
     if actions is None or tuple(actions[k] for k in range(len(actions))) != ACTION_NAMES:
