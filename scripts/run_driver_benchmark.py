@@ -142,23 +142,52 @@ def check_run_speeds(rd: Path) -> None:
         )
 
 
+CHUNK = 10  # episodes per cached job: a longer evaluation reuses, and an interrupted one resumes, its chunks
+
+
 def cell_path(job: dict) -> Path:
-    """Where a driven cell is cached (a rerun with the same settings reads it instead of driving)."""
+    """Where a driven chunk is cached (a rerun with the same settings reads it instead of driving)."""
     style = job["style"] or "shared"
     from deep_irl.envs.demos import style_settings, target_speeds_of
 
     settings = style_settings(job["density"])
     speeds = "-".join(f"{v:g}" for v in target_speeds_of(settings.config))
     key = (
-        f"d{job['density']}_{job['kind']}_{style}_s{job['seed']}_n{job['episodes']}_m{job['max_steps']}"
-        f"_v{speeds}_c{settings.collisions}_l{settings.lane_changes}"
+        f"d{job['density']}_{job['kind']}_{style}_s{job['seed']}_e{job['first']}+{job['count']}"
+        f"_m{job['max_steps']}_v{speeds}_c{settings.collisions}_l{settings.lane_changes}"
     )
     return Path(job["runs_dir"]) / "cells" / f"{key}.pkl"
 
 
+def cell_jobs(base: dict, episodes: int) -> list[dict]:
+    """The chunks of one (density, policy) cell: episodes first .. first + count - 1 of the
+    evaluation seeds, CHUNK at a time."""
+    return [
+        {**base, "first": first, "count": min(CHUNK, episodes - first)} for first in range(0, episodes, CHUNK)
+    ]
+
+
+def merge_cell(chunks: list[dict]) -> dict:
+    """One cell's result from its chunks (in order): merged evaluate() metrics, the cell's keys, and
+    the expert's lattices and actions concatenated."""
+    from deep_irl.envs.driving import merge_evaluations
+
+    out = merge_evaluations([{**c, "seed": c["eval_seed"]} for c in chunks])
+    job = {
+        k: v
+        for k, v in chunks[0].items()
+        if k in ("density", "kind", "style", "seed", "runs_dir", "max_steps")
+    }
+    out.update(job)
+    if job["kind"] == "expert":
+        out["expert_lattices"] = [lat for c in chunks for lat in c["expert_lattices"]]
+        out["expert_actions"] = [a for c in chunks for a in c["expert_actions"]]
+    return out
+
+
 def drive_job(job: dict) -> dict:
-    """One (density, policy) cell: evaluate() metrics, plus the expert's lattices and actions
-    (cached under <runs-dir>/cells)."""
+    """One chunk of a (density, policy) cell: evaluate() metrics, plus the expert's lattices and
+    actions (cached under <runs-dir>/cells)."""
     import pickle
 
     path = cell_path(job)
@@ -181,15 +210,15 @@ def _drive(job: dict) -> dict:
     torch.set_num_threads(1)
     settings = style_settings(job["density"]).replace(max_steps=job["max_steps"])
     policy, _ = make_policy(job["kind"], job["style"], job["seed"], settings, job["runs_dir"])
-    res = evaluate(policy, job["episodes"], seed=EVAL_SEEDS_START, settings=settings)
-    out = {k: v for k, v in res.items() if not isinstance(v, (list, dict)) or k in ("headways", "lane_share")}
-    out.update(job)
+    out = evaluate(policy, job["count"], seed=EVAL_SEEDS_START + job["first"], settings=settings)
+    out = {**out, "eval_seed": out["seed"], **job}  # job["seed"] is the training seed
     if job["kind"] == "expert":
         out["expert_lattices"] = policy.lattices
         out["expert_actions"] = policy.actions
     print(
-        f"  density {job['density']} {job['kind']:10s} {job['style'] or '':10s} seed {job['seed']}: "
-        f"crash {res['crash_rate']:.2f} speed {res['mean_speed']:.1f} ({res['wall_s']:.0f} s)",
+        f"  density {job['density']} {job['kind']:10s} {job['style'] or '':10s} seed {job['seed']} "
+        f"episodes {job['first']}-{job['first'] + job['count'] - 1}: "
+        f"crash {out['crash_rate']:.2f} speed {out['mean_speed']:.1f} ({out['wall_s']:.0f} s)",
         flush=True,
     )
     return out
@@ -295,26 +324,33 @@ def main(argv: list[str] | None = None) -> None:
                     ]
                 )
             print(f"trained {style} seed {seed} ({time.perf_counter() - t0:.0f} s)", flush=True)
-    jobs = []
+    cells = []
     for d in sorted(args.densities, reverse=True):  # the never-trained density first
-        base = {"density": d, "episodes": eps[d], "runs_dir": args.runs_dir, "max_steps": args.max_steps}
+        base = {"density": d, "runs_dir": args.runs_dir, "max_steps": args.max_steps}
         for style in args.styles:
-            jobs.append({**base, "kind": "expert", "style": style, "seed": 0})
+            cells.append(cell_jobs({**base, "kind": "expert", "style": style, "seed": 0}, eps[d]))
         for kind in ("speed_risk", "idle", "random"):
-            jobs.append({**base, "kind": kind, "style": None, "seed": 0})
+            cells.append(cell_jobs({**base, "kind": kind, "style": None, "seed": 0}, eps[d]))
         for seed in args.seeds:  # seed-major: a run cut short still has every style's first seeds
             for style in args.styles:
-                jobs += [{**base, "kind": k, "style": style, "seed": seed} for k in ("learned", "bc")]
+                cells += [
+                    cell_jobs({**base, "kind": k, "style": style, "seed": seed}, eps[d])
+                    for k in ("learned", "bc")
+                ]
+    jobs = [j for c in cells for j in c]
     if args.cached_only:
-        import pickle
-
-        results = [pickle.loads(cell_path(j).read_bytes()) for j in jobs if cell_path(j).exists()]
-        print(f"{len(results)} of {len(jobs)} cells cached; the others are left out", flush=True)
+        cells = [c for c in cells if all(cell_path(j).exists() for j in c)]
+        print(f"{len(cells)} cells fully cached; the others are left out", flush=True)
+        chunks = [drive_job(j) for c in cells for j in c]
     elif args.workers > 1:
         with ProcessPoolExecutor(args.workers) as pool:
-            results = list(pool.map(drive_job, jobs))
+            chunks = list(pool.map(drive_job, jobs))
     else:
-        results = [drive_job(j) for j in jobs]
+        chunks = [drive_job(j) for j in jobs]
+    results, k = [], 0
+    for c in cells:
+        results.append(merge_cell(chunks[k : k + len(c)]))
+        k += len(c)
     experts = {(r["style"], r["density"]): r for r in results if r["kind"] == "expert"}
     from scipy.stats import wasserstein_distance
 
@@ -325,7 +361,11 @@ def main(argv: list[str] | None = None) -> None:
             if (style, r["density"]) not in experts:
                 continue
             e = experts[(style, r["density"])]
-            row = {k: v for k, v in r.items() if k not in ("expert_lattices", "expert_actions", "headways")}
+            row = {
+                k: v
+                for k, v in r.items()
+                if k not in ("expert_lattices", "expert_actions", "headways", "returns", "episode_lengths")
+            }
             row["style"], row["shared"] = style, r["style"] is None
             h = np.asarray(r["headways"])
             row["headway_w1"] = (
@@ -422,8 +462,9 @@ def render(doc: dict, before: dict | None = None) -> str:
         "# Highway: rewards learned from highway-env's own drivers, in traffic never seen",
         "",
         f"Made by `{cmd}` (its last invocation {doc['wall_s'] / 60:.0f} min with {a['workers']} worker(s) on a "
-        "2-core machine shared with other jobs; cells driven by "
-        "earlier invocations with the same settings are reused from `<runs-dir>/cells`); the data by "
+        "2-core machine shared with other jobs; each cell is driven in chunks of "
+        f"{CHUNK} episodes, and chunks driven by earlier invocations with the same settings are reused "
+        "from `<runs-dir>/cells`); the data by "
         "`python scripts/collect_drivers.py` (docs/highway.md). "
         + (
             f"Ego target speeds (the lattice's speed layers): {', '.join(f'{v:g}' for v in doc['target_speeds'])} m/s. "

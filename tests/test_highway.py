@@ -27,6 +27,7 @@ from deep_irl.envs import (  # noqa: E402
     idle_policy,
     lattices_to_mdp,
     make_env,
+    merge_evaluations,
     plan_root,
     record_episode,
 )
@@ -306,6 +307,30 @@ def test_evaluate_returns_all_metrics():
         assert 0 <= out["crash_rate"] <= 1 and 0 <= out["right_lane_share"] <= 1
         assert np.isfinite(out["mean_return"]) and out["mean_speed"] > 0
     assert evaluate(idle_policy, 1, max_steps=2)["action_histogram"]["IDLE"] == 2
+
+
+def test_merge_evaluations_equals_one_evaluation():
+    """Chunks of consecutive seeds merge to what one evaluation of all their episodes returns."""
+    whole = evaluate(RandomPolicy(0), episodes=3, seed=7, max_steps=4)
+    parts = [
+        evaluate(RandomPolicy(0), episodes=2, seed=7, max_steps=4),
+        evaluate(RandomPolicy(0), 1, seed=9, max_steps=4),
+    ]
+    merged = merge_evaluations(parts)
+    assert set(merged) == set(whole)
+    for key, value in whole.items():
+        if key == "wall_s":
+            continue
+        if isinstance(value, float):
+            assert merged[key] == pytest.approx(value, rel=1e-12, nan_ok=True), key
+        elif isinstance(value, list) and value and isinstance(value[0], float):
+            np.testing.assert_allclose(merged[key], value, rtol=1e-12, err_msg=key)
+        elif isinstance(value, dict) and key == "action_share":
+            assert merged[key] == pytest.approx(value), key
+        else:
+            assert merged[key] == value, key
+    with pytest.raises(ValueError, match="not consecutive"):
+        merge_evaluations([parts[1], parts[0]])
 
 
 def test_record_episode_frames():

@@ -2,8 +2,8 @@
 
 ``deep_irl.envs.highway`` builds the lattice (states, transitions, node features, reward) at a
 decision step; ``deep_irl.envs.driving`` holds policies (the lattice-planning expert, a planner for
-any node reward, IDLE, random), :func:`evaluate` and :func:`record_episode`. Importing this
-package does not import highway-env; the functions that need it do.
+any node reward, IDLE, random), :func:`evaluate` (:func:`merge_evaluations` joins chunks of it)
+and :func:`record_episode`. Importing this package does not import highway-env; the functions that need it do.
 """
 
 from deep_irl.envs.driving import (
@@ -13,6 +13,7 @@ from deep_irl.envs.driving import (
     evaluate,
     expert_policy,
     idle_policy,
+    merge_evaluations,
     plan_root,
     record_episode,
     run_episode,
@@ -51,6 +52,7 @@ __all__ = [
     "idle_policy",
     "lattices_to_mdp",
     "make_env",
+    "merge_evaluations",
     "node_features",
     "plan_root",
     "record_episode",

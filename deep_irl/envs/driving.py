@@ -245,7 +245,9 @@ def evaluate(
     ``episode_lengths``, ``mean_length``, ``crashed`` (per episode), ``action_histogram`` (name ->
     count), ``action_share``, ``lane_changes_per_km`` (changes of the ego's lane id, over the
     distance driven), ``lane_share`` (share of steps ending in each lane, left-most first),
-    ``headways`` (every finite leader headway after a step, s), ``mean_headway`` and ``wall_s``.
+    ``headways`` (every finite leader headway after a step, s), ``mean_headway``, ``wall_s``, and
+    the totals behind the means (``steps``, ``lane_changes``, ``distance_km``), so that
+    :func:`merge_evaluations` can join evaluations of consecutive seed ranges exactly.
     """
     if episodes < 1:
         raise ValueError(f"episodes must be >= 1, got {episodes}")
@@ -303,6 +305,62 @@ def evaluate(
         "headways": headways.tolist(),
         "mean_headway": float(headways.mean()) if len(headways) else float("nan"),
         "wall_s": time.perf_counter() - t0,
+        "steps": int(sum(lengths)),
+        "lane_changes": int(changes),
+        "distance_km": float(km),
+    }
+
+
+def merge_evaluations(parts: list[dict]) -> dict:
+    """One :func:`evaluate` summary from summaries of consecutive seed ranges (in order): what
+    ``evaluate`` over all their episodes returns (wall_s summed), so that long evaluations can be
+    driven, cached and resumed in chunks."""
+    if not parts:
+        raise ValueError("merge_evaluations needs at least one evaluation")
+    for a, b in zip(parts, parts[1:], strict=False):
+        if b["seed"] != a["seed"] + a["episodes"]:
+            raise ValueError(
+                f"evaluations are not consecutive: seeds {a['seed']}+{a['episodes']} then {b['seed']}"
+            )
+
+    def cat(key: str) -> list:
+        return [x for p in parts for x in p[key]]
+
+    episodes = sum(p["episodes"] for p in parts)
+    steps = sum(p["steps"] for p in parts)
+    crashes = sum(p["crashes"] for p in parts)
+    km = sum(p["distance_km"] for p in parts)
+    changes = sum(p["lane_changes"] for p in parts)
+    counts = {name: sum(p["action_histogram"][name] for p in parts) for name in ACTION_NAMES}
+    total = sum(counts.values())
+    returns, lengths, headways = cat("returns"), cat("episode_lengths"), cat("headways")
+    lanes = np.sum([np.asarray(p["lane_share"]) * p["steps"] for p in parts], axis=0)
+
+    def step_mean(key: str) -> float:
+        return float(sum(p[key] * p["steps"] for p in parts) / steps)
+
+    return {
+        "episodes": episodes,
+        "seed": parts[0]["seed"],
+        "crashes": crashes,
+        "crash_rate": crashes / episodes,
+        "mean_return": float(np.mean(returns)),
+        "returns": returns,
+        "mean_speed": step_mean("mean_speed"),
+        "right_lane_share": step_mean("right_lane_share"),
+        "episode_lengths": lengths,
+        "mean_length": float(np.mean(lengths)),
+        "crashed": cat("crashed"),
+        "action_histogram": counts,
+        "action_share": {name: float(c / total) for name, c in counts.items()},
+        "lane_changes_per_km": changes / km if km > 0 else 0.0,
+        "lane_share": (lanes / steps).tolist(),
+        "headways": headways,
+        "mean_headway": float(np.mean(headways)) if len(headways) else float("nan"),
+        "wall_s": sum(p["wall_s"] for p in parts),
+        "steps": steps,
+        "lane_changes": changes,
+        "distance_km": km,
     }
 
 
