@@ -8,7 +8,8 @@ drives the same evaluation episodes (seeds 100000.., never collected) at each de
 
 * learned: the lattice planner with the learned reward (one per training seed);
 * bc: the action classifier (one per training seed);
-* speed_risk: the planner with the untuned reward speed - risk; idle; random;
+* speed_risk: the planner with the untuned reward speed - risk; caution: the planner with the
+  safety-only reward - risk (how few crashes the lattice allows, at what speed); idle; random;
 * expert: the style's own driver model (or the VI expert), whose decisions on the way are the
   expert's states for the action agreement of every other policy.
 
@@ -32,6 +33,7 @@ import subprocess
 import sys
 import time
 from concurrent.futures import ProcessPoolExecutor
+from fractions import Fraction
 from pathlib import Path
 
 import numpy as np
@@ -227,7 +229,7 @@ def _drive(job: dict) -> dict:
 def agreement(kind: str, style: str, seed: int, lattices, actions, runs_dir: str) -> float:
     """Share of the expert's decisions (its own states) on which the policy takes the same action."""
     from deep_irl.envs.driving import plan_root
-    from deep_irl.eval.driving import reward_fn, speed_risk_reward
+    from deep_irl.eval.driving import caution_reward, reward_fn, speed_risk_reward
     from deep_irl.training.bc import classifier_inputs, predict_actions
 
     a = np.asarray(actions)
@@ -263,6 +265,8 @@ def agreement(kind: str, style: str, seed: int, lattices, actions, runs_dir: str
             feature_names=list(DRIVER_FEATURE_NAMES),
         )
         fn = reward_fn(model)
+    elif kind == "caution":
+        fn = caution_reward(lattices[0].feature_names)
     else:
         fn = speed_risk_reward(lattices[0].feature_names)
     pred = [plan_root(lat, np.asarray(fn(lat.features), dtype=np.float64)).action for lat in lattices]
@@ -329,7 +333,7 @@ def main(argv: list[str] | None = None) -> None:
         base = {"density": d, "runs_dir": args.runs_dir, "max_steps": args.max_steps}
         for style in args.styles:
             cells.append(cell_jobs({**base, "kind": "expert", "style": style, "seed": 0}, eps[d]))
-        for kind in ("speed_risk", "idle", "random"):
+        for kind in ("speed_risk", "caution", "idle", "random"):
             cells.append(cell_jobs({**base, "kind": kind, "style": None, "seed": 0}, eps[d]))
         for seed in args.seeds:  # seed-major: a run cut short still has every style's first seeds
             for style in args.styles:
@@ -430,6 +434,7 @@ POLICIES = [
     ("learned", "learned reward (IRL)"),
     ("bc", "behaviour cloning"),
     ("speed_risk", "speed - risk"),
+    ("caution", "caution (- risk only)"),
     ("idle", "IDLE"),
     ("random", "random"),
     ("expert", "expert (driver model)"),
@@ -531,7 +536,7 @@ def targets(doc: dict) -> list[str]:
     lines = [
         f"## Targets at density {d} (never trained on)",
         "",
-        "| style | crash: learned ≤ expert + 0.05 | W1 headway: learned < BC and < speed-risk | lane changes/km closer to expert than BC and speed-risk | agreement ≥ 0.85 |",
+        "| style | crash: learned (per seed) ≤ expert + 0.05 | W1 headway: learned < BC and < speed-risk | lane changes/km closer to expert than BC and speed-risk | agreement ≥ 0.85 |",
         "|---|---|---|---|---|",
     ]
     for style in a["styles"]:
@@ -539,14 +544,19 @@ def targets(doc: dict) -> list[str]:
         if not all(m[k] for k in ("learned", "bc", "speed_risk", "expert")):
             continue
         mean = lambda k, f, m=m: float(np.mean([r[f] for r in m[k]]))  # noqa: E731
-        crash = (mean("learned", "crash_rate"), mean("expert", "crash_rate"))
+        # exact: crashes over all episodes of the learned rewards' seeds, and the expert's
+        crash = tuple(
+            Fraction(sum(r["crashes"] for r in m[k]), sum(r["episodes"] for r in m[k]))
+            for k in ("learned", "expert")
+        )
+        per_seed = "/".join(f"{r['crash_rate']:.2f}" for r in sorted(m["learned"], key=lambda r: r["seed"]))
         w = (mean("learned", "headway_w1"), mean("bc", "headway_w1"), mean("speed_risk", "headway_w1"))
         lc_e = mean("expert", "lane_changes_per_km")
         lc = tuple(abs(mean(k, "lane_changes_per_km") - lc_e) for k in ("learned", "bc", "speed_risk"))
         ag = mean("learned", "agreement")
         ok = lambda b: "met" if b else "**missed**"  # noqa: E731
         lines.append(
-            f"| {style} | {ok(crash[0] <= crash[1] + 0.05)}: {crash[0]:.2f} vs {crash[1]:.2f} | "
+            f"| {style} | {ok(crash[0] <= crash[1] + Fraction(5, 100))}: {float(crash[0]):.3f} ({per_seed}) vs {float(crash[1]):.2f} | "
             f"{ok(w[0] < w[1] and w[0] < w[2])}: {w[0]:.2f} vs {w[1]:.2f} / {w[2]:.2f} | "
             f"{ok(lc[0] < lc[1] and lc[0] < lc[2])}: abs. diff. {lc[0]:.2f} vs {lc[1]:.2f} / {lc[2]:.2f} (expert {lc_e:.2f}) | "
             f"{ok(ag >= 0.85)}: {ag:.2f} |"

@@ -381,3 +381,21 @@ def test_loader_refuses_a_dataset_with_another_lattice_rule(tmp_path, key, drive
         load_data(cfg)
     cfg.data[key] = other
     assert len(load_data(cfg)) == len(ds)
+
+
+def test_caution_baseline_plans_with_minus_risk_only():
+    from deep_irl.envs.driving import LatticePlanner
+    from deep_irl.eval.driving import baseline_policy, caution_reward
+
+    f = np.random.default_rng(0).random((6, len(DRIVER_FEATURE_NAMES)))
+    np.testing.assert_array_equal(caution_reward(DRIVER_FEATURE_NAMES)(f), -f[:, F["risk"]])
+    policy = baseline_policy("caution", style_settings(1.0))
+    assert isinstance(policy, LatticePlanner)
+    env = make_env(style_settings(1.0))
+    try:
+        env.reset(seed=0)
+        assert 0 <= policy(env) < 5
+    finally:
+        env.close()
+    with pytest.raises(ValueError, match="caution"):
+        baseline_policy("cautious", style_settings(1.0))

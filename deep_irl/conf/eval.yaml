@@ -21,5 +21,5 @@ driving:            # lattice (highway) runs: closed-loop driving in highway-env
   simulation_frequency: null   # null: the dataset's env_config (15)
   max_steps: null   # cap on decisions per episode (null: the env's duration, 30 for highway-fast)
   style: null       # the expert baseline: idm | aggressive | defensive | vi; null: the dataset's meta.style (else vi)
-  baselines: [expert, idle, random]   # also: speed_risk (plan with the untuned reward speed - risk)
+  baselines: [expert, idle, random]   # also: speed_risk (plan with the untuned reward speed - risk), caution (plan with -risk only)
   record: true      # one episode of the learned policy as a TensorBoard video

@@ -42,9 +42,21 @@ def speed_risk_reward(feature_names) -> Callable[[np.ndarray], np.ndarray]:
     return fn
 
 
+def caution_reward(feature_names) -> Callable[[np.ndarray], np.ndarray]:
+    """The safety-only reward ``-risk`` on node features (S, F): a baseline that shows what the
+    lattice planner does when nothing but avoiding predicted conflicts counts (how few crashes the
+    lattice allows, and at what speed)."""
+    k_risk = list(feature_names).index("risk")
+
+    def fn(features: np.ndarray) -> np.ndarray:
+        return -features[:, k_risk]
+
+    return fn
+
+
 def baseline_policy(name: str, settings, style: str = "vi", seed: int = 0, feature_names=None):
     """A baseline policy by name: expert (the style's driver model, or the VI expert for ``vi``),
-    idle, random, speed_risk."""
+    idle, random, speed_risk, caution (the safety-only reward -risk)."""
     from deep_irl.envs.drivers import DRIVER_MODELS, DriverPolicy
     from deep_irl.envs.driving import LatticePlanner, RandomPolicy, expert_policy, idle_policy
     from deep_irl.envs.highway import DRIVER_FEATURE_NAMES, FEATURE_NAMES
@@ -55,10 +67,11 @@ def baseline_policy(name: str, settings, style: str = "vi", seed: int = 0, featu
         return idle_policy
     if name == "random":
         return RandomPolicy(seed)
-    if name == "speed_risk":
+    if name in ("speed_risk", "caution"):
         names = feature_names or (DRIVER_FEATURE_NAMES if settings.traffic else FEATURE_NAMES)
-        return LatticePlanner(speed_risk_reward(names), settings)
-    raise ValueError(f"unknown baseline {name!r}: expected expert, idle, random or speed_risk")
+        reward = speed_risk_reward if name == "speed_risk" else caution_reward
+        return LatticePlanner(reward(names), settings)
+    raise ValueError(f"unknown baseline {name!r}: expected expert, idle, random, speed_risk or caution")
 
 
 def closed_loop(
