@@ -229,7 +229,7 @@ def _drive(job: dict) -> dict:
 def agreement(kind: str, style: str, seed: int, lattices, actions, runs_dir: str) -> float:
     """Share of the expert's decisions (its own states) on which the policy takes the same action."""
     from deep_irl.envs.driving import plan_root
-    from deep_irl.eval.driving import caution_reward, reward_fn, speed_risk_reward
+    from deep_irl.eval.driving import BASELINE_REWARDS, reward_fn
     from deep_irl.training.bc import classifier_inputs, predict_actions
 
     a = np.asarray(actions)
@@ -265,10 +265,8 @@ def agreement(kind: str, style: str, seed: int, lattices, actions, runs_dir: str
             feature_names=list(DRIVER_FEATURE_NAMES),
         )
         fn = reward_fn(model)
-    elif kind == "caution":
-        fn = caution_reward(lattices[0].feature_names)
     else:
-        fn = speed_risk_reward(lattices[0].feature_names)
+        fn = BASELINE_REWARDS[kind](lattices[0].feature_names)
     pred = [plan_root(lat, np.asarray(fn(lat.features), dtype=np.float64)).action for lat in lattices]
     return float(np.mean(np.asarray(pred) == a))
 

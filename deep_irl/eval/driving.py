@@ -54,6 +54,10 @@ def caution_reward(feature_names) -> Callable[[np.ndarray], np.ndarray]:
     return fn
 
 
+# the baselines that plan on the lattice with a fixed reward (name -> reward on node features)
+BASELINE_REWARDS = {"speed_risk": speed_risk_reward, "caution": caution_reward}
+
+
 def baseline_policy(name: str, settings, style: str = "vi", seed: int = 0, feature_names=None):
     """A baseline policy by name: expert (the style's driver model, or the VI expert for ``vi``),
     idle, random, speed_risk, caution (the safety-only reward -risk)."""
@@ -67,10 +71,9 @@ def baseline_policy(name: str, settings, style: str = "vi", seed: int = 0, featu
         return idle_policy
     if name == "random":
         return RandomPolicy(seed)
-    if name in ("speed_risk", "caution"):
+    if name in BASELINE_REWARDS:
         names = feature_names or (DRIVER_FEATURE_NAMES if settings.traffic else FEATURE_NAMES)
-        reward = speed_risk_reward if name == "speed_risk" else caution_reward
-        return LatticePlanner(reward(names), settings)
+        return LatticePlanner(BASELINE_REWARDS[name](names), settings)
     raise ValueError(f"unknown baseline {name!r}: expected expert, idle, random, speed_risk or caution")
 
 
