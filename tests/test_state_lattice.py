@@ -1,8 +1,8 @@
 """StateLatticeMDP against a brute-force dense build from the same primitive file (float64, 1e-9):
 values, policies, state and state-action visitations, log Z; finite horizon and discounted, with
 goal poses / goal cells, state and state-action rewards, with and without *stay*. Gradients of the
-objectives by finite differences; the occupancy identity and the operators' adjointness as
-hypothesis properties."""
+objectives by finite differences; the occupancy identity as a hypothesis property, the
+operators' adjointness on fixed random fields."""
 
 import json
 
