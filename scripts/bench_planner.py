@@ -57,6 +57,19 @@ def make_maps(
     return torch.from_numpy(passable), torch.from_numpy(reward), torch.from_numpy(start)
 
 
+def tabular_copy(grid):
+    """The same maps as a :class:`~deep_irl.mdp.TabularMDP` (the gather/scatter path): each
+    (map, cell, action)'s next cell from ``grid.successors_at``; impassable cells become states
+    that only stay (no start mass reaches them)."""
+    from deep_irl.mdp import TabularMDP
+
+    B, S = grid.batch_size, grid.n_states
+    batch = torch.arange(B).repeat_interleave(S)
+    state = torch.arange(S).repeat(B)
+    nxt, _ = grid.successors_at(batch, state)
+    return TabularMDP(nxt[..., 0].view(B, S, grid.n_actions))
+
+
 def _reset_peak() -> None:
     """Reset this process's peak RSS (VmHWM) so that the next reading covers only what follows."""
     with open("/proc/self/clear_refs", "w") as f:
@@ -118,6 +131,9 @@ def run_case(case: dict) -> dict:
 
     torch.set_num_threads(case.get("threads", torch.get_num_threads()))
     mdp = GridMDP(passable, 8, invalid="stay")
+    if case.get("mdp") == "tabular":
+        mdp = tabular_copy(mdp)
+        reward, start = reward.flatten(1), start.flatten(1)
     method = "log" if case["variant"].startswith("log") else "auto"
     compile_ = case["variant"].endswith("compile")
     kw = {"horizon": horizon, "method": method, "compile": compile_}
@@ -148,8 +164,8 @@ def run_case(case: dict) -> dict:
         forward_grad()
         out["compile_warmup_s"] = time.perf_counter() - t0
     else:
-        forward()
-        forward()  # two warm-up calls: measured at N = 64 B = 1, the first two took 0.11 s, later ones 0.07
+        for _ in range(case.get("warmups", 2)):
+            forward()  # two by default: measured at N = 64 B = 1, the first two took 0.11 s, later ones 0.07
     ft, gt = [], []
     plan = D = None
     for _ in range(reps):
@@ -164,13 +180,13 @@ def run_case(case: dict) -> dict:
         fallback = f" ({fb.maps.numel()}/{batch} maps out of float32 range: {fb.method})"
     d0 = D[0].double().numpy().reshape(-1)
     plan = D = None
-    for _ in range(reps):
+    for _ in range(reps if case.get("grad", True) else 0):
         t0 = time.perf_counter()
         forward_grad()
         gt.append(time.perf_counter() - t0)
     out.update(
         forward_s=float(np.median(ft)),
-        grad_s=float(np.median(gt)),
+        grad_s=float(np.median(gt)) if gt else float("nan"),
         iterations=iterations,
         method=method + fallback,
         mass=mass,
@@ -268,6 +284,37 @@ def acceptance_checks(limits: dict, reps: int, with_256: bool = True, threads: i
             f"method {row['method']}",
             flush=True,
         )
+    out["tabular"] = {}
+    for fam in FAMILIES:  # the same maps on the lattice path (TabularMDP: gather / scatter)
+        row = _worker(
+            {"n": 128, "batch": 16, "variant": "auto", "reps": reps, "family": fam, "threads": threads,
+             "mdp": "tabular"}
+        )  # fmt: skip
+        bound = exp_bound_seconds(128, 16, 256, limits)
+        row.update(
+            exp_bound_s=bound, ratio=row["forward_s"] / bound, grad_over_fwd=row["grad_s"] / row["forward_s"]
+        )
+        out["tabular"][fam] = row
+        print(
+            f"  TabularMDP {fam:10s} forward {row['forward_s']:.3f} s = {row['ratio']:.2f}x the exp bound "
+            f"(target <= 2.5x); fwd+grad {row['grad_over_fwd']:.2f}x fwd; method {row['method']}",
+            flush=True,
+        )
+    if with_256:
+        out["n256"] = {}
+        bound = exp_bound_seconds(256, 16, 512, limits)
+        for fam in FAMILIES:
+            row = _worker(
+                {"n": 256, "batch": 16, "variant": "auto", "reps": 1, "warmups": 1, "grad": False,
+                 "family": fam, "threads": threads}
+            )  # fmt: skip
+            row.update(exp_bound_s=bound, ratio=row["forward_s"] / bound)
+            out["n256"][fam] = row
+            print(
+                f"  N=256 B=16 T=512 {fam:10s} forward {row['forward_s']:.3f} s = {row['ratio']:.2f}x the exp "
+                f"bound ({bound:.3f} s; target <= 2.5x); method {row['method']}",
+                flush=True,
+            )
     dense = _worker({"n": 64, "batch": 1, "variant": "dense", "reps": 1})
     fast = _worker({"n": 64, "batch": 1, "variant": "auto", "reps": max(reps, 9), "threads": threads})
     out["n64"] = {

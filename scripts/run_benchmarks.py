@@ -137,19 +137,45 @@ def run_name(spec: dict) -> str:
     return f"{spec['world']}_{spec['row']}_d{spec['demos']}_s{spec['seed']}"
 
 
+def config_changes(run_dir: Path, overrides: list[str]) -> list[str]:
+    """How the config these overrides compose today differs from the one a finished run in
+    ``run_dir`` recorded (its ``config.yaml``), by the resume rule of deep_irl.app.rundir: keys
+    that define the experiment only, so a preset edited since the run counts, where it ran does
+    not."""
+    import yaml
+    from omegaconf import OmegaConf
+
+    from deep_irl.app.rundir import config_differences
+    from deep_irl.app.train import compose_config
+
+    recorded = run_dir / "config.yaml"
+    if not recorded.exists():
+        return ["config.yaml: (absent)"]
+    new = OmegaConf.to_container(compose_config(overrides), resolve=True)
+    return config_differences(yaml.safe_load(recorded.read_text()), new)
+
+
 def run_one(spec: dict, base: Path) -> dict:
+    """Train one run, or reuse it when ``<runs-dir>/runs/<name>`` holds a finished run of the
+    same config (a run of the same name and another config, e.g. a preset edited since, is an
+    error, not a silent reuse: a variant needs its own --runs-dir)."""
     name = run_name(spec)
     run_dir = base / "runs" / name
     done = run_dir / "metrics.json"
-    if not done.exists():
+    wanted = [*spec["overrides"], f"seed={spec['seed']}", f"data.split_seed={spec['seed']}", *FAST]
+    if done.exists():
+        changes = config_changes(run_dir, wanted)
+        if changes:
+            raise RuntimeError(
+                f"{run_dir} holds a finished run of another config ({'; '.join(changes)}): give "
+                "this variant its own --runs-dir, or delete that run to retrain it"
+            )
+    else:
         cmd = [
             sys.executable,
             "-m",
             "deep_irl.app.train",
-            *spec["overrides"],
-            f"seed={spec['seed']}",
-            f"data.split_seed={spec['seed']}",
-            *FAST,
+            *wanted,
             f"hydra.run.dir={run_dir}",
             "overwrite=true",
         ]

@@ -130,6 +130,36 @@ def test_tabular_operators_match_dense():
         assert np.allclose(pushed, np.einsum("as,sap->p", mass, dense.P), atol=1e-12)
 
 
+def test_tabular_fused_operators_match_their_definitions():
+    """The partition form's fused operators (expect_sum, push_weighted, accumulate_successor,
+    scale_by_successor) against expect / push, with weights 0 where an action is unavailable (as
+    the planner's are), on deterministic and stochastic tables."""
+    rng = np.random.default_rng(5)
+    for outcomes in (1, 3):
+        lat = random_lattice(rng, n_states=9, n_actions=4, n_outcomes=outcomes)
+        mdp = TabularMDP(
+            torch.from_numpy(lat["next_state"]),
+            None if lat["prob"] is None else torch.from_numpy(lat["prob"]),
+            torch.from_numpy(lat["available"]),
+            torch.from_numpy(lat["terminal"]),
+            batch_size=2,
+        )
+        v = torch.from_numpy(rng.random((2, 9)) + 0.1)
+        mass = torch.from_numpy(rng.random((2, 9)))
+        w = torch.from_numpy(rng.random((2, 4, 9))) * mdp.available
+        ev = mdp.expect(v)
+        assert torch.allclose(mdp.expect_sum(v, w), (w * ev).sum(1), atol=1e-12)
+        out = torch.full((2, 9), 7.0, dtype=torch.float64)  # out= is overwritten, not added to
+        assert torch.allclose(mdp.push_weighted(mass, w, out=out), mdp.push(w * mass[:, None]), atol=1e-12)
+        assert torch.allclose(out, mdp.push(w * mass[:, None]), atol=1e-12)
+        acc = torch.zeros(2, 4, 9, dtype=torch.float64)
+        mdp.accumulate_successor(acc, mass, v)
+        assert torch.allclose(acc * w, mass[:, None] * ev * w, atol=1e-12)
+        den = torch.from_numpy(rng.random((2, 9)))
+        scaled = mdp.scale_by_successor(w.clone(), v, den)
+        assert torch.allclose(scaled, w * ev * den[:, None], atol=1e-12)
+
+
 def test_tabular_batching_and_errors():
     nxt = torch.tensor([[1, 0], [1, 1]])
     mdp = TabularMDP(nxt, batch_size=3, terminal=torch.tensor([False, True]))

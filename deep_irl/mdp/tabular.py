@@ -103,6 +103,12 @@ class TabularMDP:
         self._next = next_state.clamp(0, S - 1).masked_fill(~live.unsqueeze(-1), 0)
         self._next = self._next.permute(0, 2, 1, 3).contiguous()  # (B, A, S, K)
         self._prob = None if prob_t is None else prob_t.permute(0, 2, 1, 3).contiguous()
+        # Deterministic tables: each (map, action, state)'s successor as an int32 index into the
+        # flattened (B * S) values, for index_select (half the index traffic of gather's int64).
+        self._flat_next = None
+        if prob_t is None and B * S < 2**31:
+            offset = (torch.arange(B, device=dev) * S).view(B, 1, 1, 1)
+            self._flat_next = (self._next + offset).view(-1).to(torch.int32)
         self.available = avail.permute(0, 2, 1).contiguous()  # (B, A, S)
         self.terminal = term
         self.state_mask = torch.ones(B, S, dtype=torch.bool, device=dev)
@@ -203,26 +209,47 @@ class TabularMDP:
         padded: bool = False,
     ) -> torch.Tensor:
         """sum_a weights(s, a) E[V(s') | s, a] as (B, S), for weights (B, A, S) (0 where unavailable)."""
-        return torch.sum(weights * self.expect(values), 1, out=out)
+        if self._prob is not None:
+            return torch.sum(weights * self.expect(values), 1, out=out)
+        # Deterministic: gather V(next), weight it in place, sum over actions (no availability
+        # product: the weights are 0 where an action is unavailable, and V is finite).
+        return torch.sum(self._successor_values(values).mul_(weights), 1, out=out)
 
     def push_weighted(
         self, mass: torch.Tensor, weights: torch.Tensor, *, out: torch.Tensor | None = None
     ) -> torch.Tensor:
         """The adjoint of :meth:`expect_sum`: ``push(weights * mass[:, None])`` for a state mass (B, S)."""
-        res = self.push(weights * mass.unsqueeze(1))
-        return res if out is None else out.copy_(res)
+        if self._prob is not None:
+            res = self.push(weights * mass.unsqueeze(1))
+            return res if out is None else out.copy_(res)
+        B, A, S, _ = self._next.shape
+        m = torch.mul(weights, mass.unsqueeze(1))  # 0 where unavailable (weights are)
+        out = torch.zeros(B, S, dtype=m.dtype, device=m.device) if out is None else out.zero_()
+        return out.scatter_add_(1, self._next.view(B, -1), m.view(B, -1))
 
     def accumulate_successor(
         self, acc: torch.Tensor, mass: torch.Tensor, values: torch.Tensor, *, padded: bool = False
     ) -> torch.Tensor:
-        """In place: acc(s, a) += mass(s) * E[values(s') | s, a]."""
-        return acc.add_(mass.unsqueeze(1) * self.expect(values))
+        """In place: acc(s, a) += mass(s) * E[values(s') | s, a] (any value where a is
+        unavailable: the caller weights acc by weights that are 0 there)."""
+        return acc.add_(self._successor_values(values).mul_(mass.unsqueeze(1)))
 
     def scale_by_successor(
         self, weights: torch.Tensor, num: torch.Tensor, den: torch.Tensor, *, padded: bool = False
     ) -> torch.Tensor:
-        """In place: weights(s, a) *= E[num(s') | s, a] * den(s) (deterministic tables: num(next))."""
-        return weights.mul_(self.expect(num)).mul_(den.unsqueeze(1))
+        """In place: weights(s, a) *= E[num(s') | s, a] * den(s) (deterministic tables: num(next);
+        weights stay 0 where an action is unavailable)."""
+        return weights.mul_(self._successor_values(num)).mul_(den.unsqueeze(1))
+
+    def _successor_values(self, values: torch.Tensor) -> torch.Tensor:
+        """E[V(s') | s, a] as a new (B, A, S) tensor, without the availability mask (the fused
+        operators' weights carry it)."""
+        if self._prob is not None:
+            return self.expect(values)
+        B, A, S, _ = self._next.shape
+        if self._flat_next is not None and values.is_contiguous():
+            return values.view(-1).index_select(0, self._flat_next).view(B, A, S)
+        return values.gather(1, self._next.view(B, -1)).view(B, A, S)
 
     # ------------------------------------------------------------------ sparse access
     def successors_at(self, batch: torch.Tensor, state: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
