@@ -12,7 +12,7 @@ its time and peak memory.
     python scripts/bench_train.py --json out.json
 
 Maps: 8-connected, 8% obstacles (deep_irl.testing.bench_maps), C = 4 random feature channels,
-demonstrations are straight runs of N/2..N cells (right, down or diagonal) through passable
+demonstrations are straight runs of N/4..N cells (right, down or diagonal) through passable
 cells; each batch plans with its longest demonstration as horizon (each demonstration enters at
 its own start step). float32, eager, this machine's CPU threads.
 """

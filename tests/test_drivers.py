@@ -3,6 +3,8 @@ features, deterministic collection and the dataset (deep_irl.envs.drivers / traf
 
 from __future__ import annotations
 
+import logging
+
 import numpy as np
 import pytest
 
@@ -194,7 +196,7 @@ def test_collected_dataset_validates(tmp_path):
 
 
 # ---------------------------------------------------------------------- train + drive, end to end
-def test_tiny_train_and_drive_end_to_end(tmp_path, capsys):
+def test_tiny_train_and_drive_end_to_end(tmp_path, capsys, caplog):
     """experiment=highway_drivers trains a few steps on the shipped IDM data, then deep-irl-eval
     drives it at an untrained density with another style's expert, set from the command line."""
     from hydra import compose, initialize_config_dir
@@ -231,7 +233,11 @@ def test_tiny_train_and_drive_end_to_end(tmp_path, capsys):
                 "driving.record=false",
             ],
         )
-    metrics = run_eval(ecfg)
+    with caplog.at_level(logging.INFO):
+        metrics = run_eval(ecfg)
+    progress = [r.getMessage() for r in caplog.records if r.getMessage().startswith("driving ")]
+    for policy in ("learned", "expert", "speed_risk"):  # a progress line per policy while it drives
+        assert any(m.startswith(f"driving {policy}: 1/1 episodes") for m in progress), progress
     assert {
         "driving/learned/crash_rate",
         "driving/expert/lane_changes_per_km",

@@ -163,12 +163,28 @@ def test_costmap_extracts_features_as_the_card_says():
         extraction_settings(cfg, model)
 
 
-def test_export_library_takes_a_model_and_its_dataset(tmp_path):
-    """deep_irl.export needs no run and no config: a model and the dataset of its features."""
+def test_export_library_takes_a_model_and_its_dataset(tmp_path, capfd):
+    """deep_irl.export needs no run and no config: a model and the dataset of its features. It
+    prints none of torch.onnx's progress or warnings, and its files respect the umask."""
+    import os
+    import stat
+
+    import deep_irl.export
+
+    assert deep_irl.export.export_model is export_model  # the documented library call
     ds = load_dataset(resolve_path("pkg://datasets/navigation.npz")).subset(range(2))
     model = CellMLP(len(ds.feature_names), hidden=8, depth=1)
     model.fit_normalization(ds.feature_tensor(), ds.mdp().state_mask)
-    card = export_model(model, ds, tmp_path / "lib", training={"note": "untrained"})
+    capfd.readouterr()
+    old = os.umask(0o027)
+    try:
+        card = export_model(model, ds, tmp_path / "lib", training={"note": "untrained"})
+    finally:
+        os.umask(old)
+    printed = capfd.readouterr()
+    assert "torch.onnx" not in printed.out + printed.err and "Warning" not in printed.err, printed
+    for f in (tmp_path / "lib").iterdir():
+        assert stat.S_IMODE(f.stat().st_mode) == 0o640, (f.name, oct(f.stat().st_mode))
     assert card["training"] == {"note": "untrained"} and card["input"]["feature_names"] == list(
         ds.feature_names
     )

@@ -54,7 +54,9 @@ def test_old_expected_visitation_signature_warns_and_agrees():
 
 def test_planner_caches_live_beside_the_mdp_not_in_it():
     passable = torch.ones(1, 12, 12, dtype=torch.bool)
-    passable[0, 5, :] = False  # two components: the pocket rescaling caches labels
+    passable[0, 5, :] = (
+        False  # two components (walled-off pockets: no longer rescaled apart, the per-cell offsets cover them)
+    )
     mdp = GridMDP(passable, 8)
     soft_value_iteration(mdp, -torch.rand(1, 12, 12), horizon=8, method="partition")
     assert "_cache" not in vars(mdp)

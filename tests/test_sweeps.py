@@ -209,14 +209,18 @@ def test_slurm_launcher_config_against_a_stand_in_slurm(tmp_path):
 @needs("hydra_optuna_sweeper")
 @pytest.mark.parametrize("preset", PRESETS)
 def test_hparams_search_presets_compose(preset):
-    # world_optuna serves whichever world preset the command names
-    extra = ["experiment=binaryworld_conv"] if preset == "world_optuna" else []
+    # the world_* presets serve whichever world preset the command names
+    extra = {
+        "world_optuna": ["experiment=binaryworld_conv"],
+        "world_conv_optuna": ["experiment=binaryworld_conv"],
+        "world_linear_optuna": ["experiment=binaryworld", "model=linear"],
+    }.get(preset, [])
     cfg = compose_hydra(f"hparams_search={preset}", *extra)
     sweeper = cfg.hydra.sweeper
     assert sweeper._target_.endswith("OptunaSweeper") and sweeper.n_trials >= 10
     assert cfg.optimized_metric.startswith("val/"), "select on the validation maps, report test"
     assert sweeper.direction == guess_direction(cfg.optimized_metric)
-    assert preset.startswith(cfg.experiment_name) or (extra and cfg.experiment_name == "binaryworld_conv")
+    assert preset.startswith(cfg.experiment_name) or (extra and extra[0] == f"experiment={cfg.experiment_name}")
     for key in sweeper.params:  # every searched key exists in the composed config
         assert OmegaConf.select(cfg, key, default=KeyError) is not KeyError, key
 

@@ -73,7 +73,12 @@ def test_short_run_through_the_hydra_app(tmp_path):
     for key in ("test/nll", "test/success_rate", "test/mhd_cells", "val/visitation_l1"):
         assert key in metrics
     assert (run / "config.yaml").exists() and (run / "checkpoints" / "last.safetensors").exists()
-    assert list((run / "tb").glob("events.out.tfevents.*"))
+    (events,) = list((run / "tb").glob("events.out.tfevents.*"))
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    tags = EventAccumulator(str(events)).Reload().Tags()["scalars"]
+    # the final train-set evaluation has its own tag, apart from the per-step batch figure
+    assert "final_train/visitation_l1" in tags and "train/visitation_l1" in tags, tags
     # the run directory is Hydra's (from HydraConfig), not the working directory
     assert not (tmp_path / "metrics.json").exists()
 

@@ -35,6 +35,7 @@ import yaml
 from safetensors.torch import save_file
 
 from deep_irl.data import GridDataset, LatticeDataset
+from deep_irl.files import atomic_write
 from deep_irl.rewards import RewardNet
 
 CARD_KEY = "deep_irl.model_card"
@@ -218,11 +219,12 @@ def export_model(
     with _quiet():
         program.save(str(onnx_path))
     lower_ir_version(onnx_path)
-    save_file(
-        {k: v.detach().cpu().contiguous() for k, v in model.state_dict().items()},
-        str(out / "weights.safetensors"),
-        metadata={CARD_KEY: json.dumps(card)},
-    )
+    with atomic_write(out / "weights.safetensors") as tmp:  # (safetensors alone writes 0600)
+        save_file(
+            {k: v.detach().cpu().contiguous() for k, v in model.state_dict().items()},
+            tmp,
+            metadata={CARD_KEY: json.dumps(card)},
+        )
     if config is not None:
         (out / "config.yaml").write_text(yaml.safe_dump(config, sort_keys=False))
     (out / "model_card.json").write_text(json.dumps(card, indent=2))

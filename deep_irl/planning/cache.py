@@ -1,4 +1,4 @@
-"""Per-MDP caches of planner constants (stencils, component labels), held beside the MDP.
+"""Per-MDP caches of planner constants (the stencils of a grid), held beside the MDP.
 
 A :class:`weakref.WeakKeyDictionary` keyed by the MDP object: the constants live exactly as long
 as the MDP, and the MDP's own attributes stay what its class declares (no hidden ``_cache``).

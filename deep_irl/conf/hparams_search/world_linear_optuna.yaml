@@ -1,0 +1,27 @@
+# @package _global_
+# Optuna (TPE) search for the linear reward on an ObjectWorld / BinaryWorld preset (it has no
+# width to search), selected on the validation maps:
+#   deep-irl-train hparams_search=world_linear_optuna experiment=objectworld model=linear
+# Needs the `sweeps` extra; docs/results.md records the sweep.
+defaults:
+  - override /hydra/sweeper: optuna
+  - override /hydra/sweeper/sampler: tpe
+
+optimized_metric: val/nll   # the validation maps' demonstrations; the test maps stay out
+
+hydra:
+  mode: MULTIRUN
+  sweeper:
+    direction: minimize
+    study_name: ${experiment_name}_linear_search
+    storage: null
+    n_trials: 30
+    n_jobs: 1
+    max_failure_rate: 0.0
+    sampler:
+      seed: ${seed}
+      n_startup_trials: 10
+    params:
+      optim.lr: tag(log, interval(3e-3, 3e-2))
+      optim.weight_decay: choice(0.0, 1e-2, 1e-1)
+      data.augment: choice(none, d4)
