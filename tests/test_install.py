@@ -28,6 +28,7 @@ def test_wheel_in_a_fresh_venv_runs_every_command_from_the_users_folder(tmp_path
     (wheel,) = wheels.glob("deep_irl-*.whl")
     names = zipfile.ZipFile(wheel).namelist()
     assert "deep_irl/conf/train.yaml" in names and "deep_irl/datasets/navigation.npz" in names
+    assert "deep_irl/datasets/highway_drivers_summary.json" in names  # the driver data's collection record
     assert "deep_irl/conf/hydra/launcher/slurm.yaml" in names
 
     venv = tmp_path / "venv"

@@ -1,9 +1,9 @@
 # @package _global_
 # Optuna (TPE) search for any ObjectWorld / BinaryWorld preset, selected on the validation maps:
 #   deep-irl-train hparams_search=world_optuna experiment=binaryworld_conv
-# The parameters every preset shares; add a model's own from the command line, e.g.
-#   '+hydra.sweeper.params.model.depth=choice(1,2,3)'. Needs the `sweeps` extra. docs/results.md
-# records the sweeps that chose the shipped presets.
+# The parameters every preset shares; add a model's own in a preset file that adds to
+# hydra.sweeper.params (world_conv_optuna.yaml does so for conv). Needs the `sweeps` extra.
+# docs/results.md records the sweeps run on the shipped presets.
 defaults:
   - override /hydra/sweeper: optuna
   - override /hydra/sweeper/sampler: tpe
