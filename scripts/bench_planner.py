@@ -263,58 +263,36 @@ def _worker(case: dict, env: dict | None = None) -> dict:
 
 def acceptance_checks(limits: dict, reps: int, with_256: bool = True, threads: int | None = None) -> dict:
     """The issue's acceptance figures, in one run, eager (no torch.compile), each case in a fresh
-    subprocess: forward time / exp bound on the three families, N=64 B=1 vs the dense baseline,
-    fwd+grad / fwd, N=256 B=16 T=512 peak memory."""
+    subprocess: forward time / exp bound and fwd+grad / fwd on the three families at N=128 B=16
+    T=256, on the grid and on the same maps as a TabularMDP; forward / exp bound at N=256 B=16
+    T=512; N=64 B=1 vs the dense baseline; N=256 B=16 T=512 peak memory."""
     from deep_irl.testing.bench_maps import FAMILIES
 
-    out: dict = {"families": {}}
-    print(f"acceptance (eager, {threads} threads): N=128 B=16 T=256, 8-connected, float32")
-    for fam in FAMILIES:
-        row = _worker(
-            {"n": 128, "batch": 16, "variant": "auto", "reps": reps, "family": fam, "threads": threads}
-        )
-        bound = exp_bound_seconds(128, 16, 256, limits)
-        row.update(
-            exp_bound_s=bound, ratio=row["forward_s"] / bound, grad_over_fwd=row["grad_s"] / row["forward_s"]
-        )
-        out["families"][fam] = row
-        print(
-            f"  {fam:10s} forward {row['forward_s']:.3f} s = {row['ratio']:.2f}x the exp bound ({bound:.3f} s; "
-            f"target <= 2.5x); fwd+grad {row['grad_s']:.3f} s = {row['grad_over_fwd']:.2f}x fwd (target <= 1.3x); "
-            f"method {row['method']}",
-            flush=True,
-        )
-    out["tabular"] = {}
-    for fam in FAMILIES:  # the same maps on the lattice path (TabularMDP: gather / scatter)
-        row = _worker(
-            {"n": 128, "batch": 16, "variant": "auto", "reps": reps, "family": fam, "threads": threads,
-             "mdp": "tabular"}
-        )  # fmt: skip
-        bound = exp_bound_seconds(128, 16, 256, limits)
-        row.update(
-            exp_bound_s=bound, ratio=row["forward_s"] / bound, grad_over_fwd=row["grad_s"] / row["forward_s"]
-        )
-        out["tabular"][fam] = row
-        print(
-            f"  TabularMDP {fam:10s} forward {row['forward_s']:.3f} s = {row['ratio']:.2f}x the exp bound "
-            f"(target <= 2.5x); fwd+grad {row['grad_over_fwd']:.2f}x fwd; method {row['method']}",
-            flush=True,
-        )
-    if with_256:
-        out["n256"] = {}
-        bound = exp_bound_seconds(256, 16, 512, limits)
+    def timed(label: str, n: int, **case) -> dict:
+        """Each family's forward (and fwd+grad unless ``grad=False``) at N=n B=16 T=2n against
+        the exp bound; one printed line per family."""
+        rows, bound = {}, exp_bound_seconds(n, 16, 2 * n, limits)
         for fam in FAMILIES:
-            row = _worker(
-                {"n": 256, "batch": 16, "variant": "auto", "reps": 1, "warmups": 1, "grad": False,
-                 "family": fam, "threads": threads}
-            )  # fmt: skip
+            row = _worker({"n": n, "batch": 16, "variant": "auto", "family": fam, "threads": threads, **case})
             row.update(exp_bound_s=bound, ratio=row["forward_s"] / bound)
-            out["n256"][fam] = row
+            grad = ""
+            if case.get("grad", True):
+                row["grad_over_fwd"] = row["grad_s"] / row["forward_s"]
+                grad = f"; fwd+grad {row['grad_s']:.3f} s = {row['grad_over_fwd']:.2f}x fwd (target <= 1.3x)"
+            rows[fam] = row
             print(
-                f"  N=256 B=16 T=512 {fam:10s} forward {row['forward_s']:.3f} s = {row['ratio']:.2f}x the exp "
-                f"bound ({bound:.3f} s; target <= 2.5x); method {row['method']}",
+                f"  {label} {fam:10s} forward {row['forward_s']:.3f} s = {row['ratio']:.2f}x the exp bound "
+                f"({bound:.3f} s; target <= 2.5x){grad}; method {row['method']}",
                 flush=True,
             )
+        return rows
+
+    print(f"acceptance (eager, {threads} threads): 8-connected, float32")
+    out: dict = {"families": timed("N=128 B=16 T=256 grid", 128, reps=reps)}
+    # the same maps on the lattice path (TabularMDP: gather / scatter)
+    out["tabular"] = timed("N=128 B=16 T=256 TabularMDP", 128, reps=reps, mdp="tabular")
+    if with_256:
+        out["n256"] = timed("N=256 B=16 T=512 grid", 256, reps=1, warmups=1, grad=False)
     dense = _worker({"n": 64, "batch": 1, "variant": "dense", "reps": 1})
     fast = _worker({"n": 64, "batch": 1, "variant": "auto", "reps": max(reps, 9), "threads": threads})
     out["n64"] = {
