@@ -220,7 +220,9 @@ def test_hparams_search_presets_compose(preset):
     assert sweeper._target_.endswith("OptunaSweeper") and sweeper.n_trials >= 10
     assert cfg.optimized_metric.startswith("val/"), "select on the validation maps, report test"
     assert sweeper.direction == guess_direction(cfg.optimized_metric)
-    assert preset.startswith(cfg.experiment_name) or (extra and extra[0] == f"experiment={cfg.experiment_name}")
+    assert preset.startswith(cfg.experiment_name) or (
+        extra and extra[0] == f"experiment={cfg.experiment_name}"
+    )
     for key in sweeper.params:  # every searched key exists in the composed config
         assert OmegaConf.select(cfg, key, default=KeyError) is not KeyError, key
 

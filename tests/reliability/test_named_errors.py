@@ -69,9 +69,11 @@ def damaged_checkpoints(run_dir, tmp_path):
 @pytest.mark.parametrize("damage", ["empty", "truncated", "random bytes", "export weights", "other model"])
 def test_a_damaged_or_foreign_checkpoint_names_the_file(finished_run, tmp_path, damage):
     path, message = damaged_checkpoints(finished_run, tmp_path)[damage]
+    before = file_hashes(tmp_path), file_hashes(finished_run)
     with pytest.raises(CheckpointError) as e:
         load_trained(path, 6)
     assert str(path) in str(e.value) and message in str(e.value), str(e.value)
+    assert (file_hashes(tmp_path), file_hashes(finished_run)) == before  # a refused load changes no file
 
 
 def test_a_checkpoint_trained_on_other_channels_is_refused(finished_run):
