@@ -7,7 +7,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from deep_irl.mdp import MOVES_4, MOVES_8, GridMDP, TabularMDP, pad_maps
-from deep_irl.testing import dense_grid, dense_tabular, random_grid, random_lattice
+from deep_irl.testing import dense_grid, dense_tabular, lattice_mdp, random_grid, random_lattice
 
 
 def test_moves_are_documented_and_stay_first():
@@ -114,12 +114,7 @@ def test_tabular_operators_match_dense():
     rng = np.random.default_rng(3)
     for outcomes in (1, 3):
         lat = random_lattice(rng, n_outcomes=outcomes)
-        mdp = TabularMDP(
-            torch.from_numpy(lat["next_state"]),
-            None if lat["prob"] is None else torch.from_numpy(lat["prob"]),
-            torch.from_numpy(lat["available"]),
-            torch.from_numpy(lat["terminal"]),
-        )
+        mdp = lattice_mdp(lat)
         dense = dense_tabular(**lat)
         v = rng.normal(size=7)
         live = dense.available & ~dense.terminal[:, None]
@@ -137,13 +132,7 @@ def test_tabular_fused_operators_match_their_definitions():
     rng = np.random.default_rng(5)
     for outcomes in (1, 3):
         lat = random_lattice(rng, n_states=9, n_actions=4, n_outcomes=outcomes)
-        mdp = TabularMDP(
-            torch.from_numpy(lat["next_state"]),
-            None if lat["prob"] is None else torch.from_numpy(lat["prob"]),
-            torch.from_numpy(lat["available"]),
-            torch.from_numpy(lat["terminal"]),
-            batch_size=2,
-        )
+        mdp = lattice_mdp(lat, batch_size=2)
         v = torch.from_numpy(rng.random((2, 9)) + 0.1)
         mass = torch.from_numpy(rng.random((2, 9)))
         w = torch.from_numpy(rng.random((2, 4, 9))) * mdp.available

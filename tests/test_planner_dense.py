@@ -7,13 +7,14 @@ import numpy as np
 import pytest
 import torch
 
-from deep_irl.mdp import GridMDP, TabularMDP
+from deep_irl.mdp import GridMDP
 from deep_irl.planning import Starts, expected_visitation, log_partition, soft_value_iteration
 from deep_irl.testing import (
     dense_grid,
     dense_soft_vi,
     dense_tabular,
     dense_visitation,
+    lattice_mdp,
     random_grid,
     random_lattice,
 )
@@ -100,12 +101,7 @@ def test_grid_planner_matches_dense_reference(connectivity, invalid, slip, goals
 def test_lattice_planner_matches_dense_reference(outcomes, horizon, sa):
     rng = np.random.default_rng(outcomes * 100 + (horizon or 0) + sa)
     lat = random_lattice(rng, n_states=8, n_actions=3, n_outcomes=outcomes)
-    mdp = TabularMDP(
-        torch.from_numpy(lat["next_state"]),
-        None if lat["prob"] is None else torch.from_numpy(lat["prob"]),
-        torch.from_numpy(lat["available"]),
-        torch.from_numpy(lat["terminal"]),
-    )
+    mdp = lattice_mdp(lat)
     dense = dense_tabular(**lat)
     reward = rng.normal(size=(3, 8) if sa else 8)
     start = rng.random(8)

@@ -36,3 +36,15 @@ def random_lattice(
     available = rng.random((n_states, n_actions)) > unavailable_prob
     available[np.arange(n_states), rng.integers(0, n_actions, n_states)] = True
     return {"next_state": nxt, "prob": prob, "available": available, "terminal": terminal}
+
+
+def lattice_mdp(lat: dict, batch_size: int | None = None):
+    """The :class:`~deep_irl.mdp.TabularMDP` of a :func:`random_lattice` dict (torch tensors)."""
+    import torch
+
+    from deep_irl.mdp import TabularMDP
+
+    as_t = lambda k: None if lat[k] is None else torch.from_numpy(lat[k])  # noqa: E731
+    return TabularMDP(
+        as_t("next_state"), as_t("prob"), as_t("available"), as_t("terminal"), batch_size=batch_size
+    )
