@@ -22,4 +22,4 @@ test: install
 
 # The planner benchmark (minutes; see docs/planner.md).
 bench: install
-	$(BIN)/python scripts/bench_planner.py --json docs/bench_planner.json
+	$(BIN)/python scripts/bench_planner.py --json docs/results/bench_planner.json
