@@ -8,7 +8,7 @@ tree's, each in a fresh subprocess, interleaved (old, new, old, new, ...), on th
 map families at N=128 B=16 T=256, 8-connected, ``invalid="stay"``. It prints a table (minimum
 over the rounds, and the exp bound measured in the same run) and writes JSON with ``--json``.
 
-    python scripts/bench_planner_baseline.py --threads 1 --rounds 3 --json docs/bench_planner_baseline.json
+    python scripts/bench_planner_baseline.py --threads 1 --rounds 3 --json docs/results/bench_planner_baseline.json
 """
 
 from __future__ import annotations

@@ -1,5 +1,5 @@
-"""Scale figures (docs/scaling.md): training throughput for 1 vs 2 processes, memory per map as
-maps grow, and the projected throughput on a GPU from the measured per-map cost.
+"""Scale figures (docs/planner.md, "Scaling out"): training throughput for 1 vs 2 processes,
+memory per map as maps grow, and the projected throughput on a GPU from the measured per-map cost.
 
 Throughput: maps per second through planner + MaxEnt gradient + reward-network backward, for a
 batch of navigation-like maps (N x N, 8-connected, goals, T = 2N), as one process with 1 and 2
@@ -15,7 +15,7 @@ reaches the same fraction of its bound as the CPU did, but never beats the floor
 launches (about ``KERNELS_PER_STEP`` kernels per planner step, two passes of T steps, ~5 us each).
 
     python scripts/bench_scale.py                # ~3 minutes on 2 cores
-    python scripts/bench_scale.py --json docs/bench_scale.json
+    python scripts/bench_scale.py --json docs/results/bench_scale.json
 """
 
 from __future__ import annotations

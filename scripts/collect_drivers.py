@@ -60,7 +60,7 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--densities", nargs="*", type=float, default=[0.6, 1.0, 1.5])
     ap.add_argument("--episodes", type=int, default=67, help="episodes per density and style")
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--out", default=str(ROOT / "deep_irl" / "datasets"))
+    ap.add_argument("--out", default=str(ROOT / "data"))
     ap.add_argument("--workers", type=int, default=1)
     from deep_irl.envs.demos import DRIVER_COLLISIONS, DRIVER_LANE_CHANGES, DRIVER_TARGET_SPEEDS
     from deep_irl.envs.highway import COLLISION_RULES, LANE_CHANGE_RULES

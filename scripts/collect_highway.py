@@ -1,4 +1,4 @@
-"""Collect expert decisions on highway-env's TTC lattice into a LatticeDataset (docs/highway.md).
+"""Collect expert decisions on highway-env's TTC lattice into a TTCLatticeDataset (docs/highway.md).
 
 Every decision step of every episode becomes one lattice of the dataset: the lattice the expert
 planned on (next_state, available, terminal), its node features, the env's lattice reward as
@@ -7,7 +7,7 @@ planned on (next_state, available, terminal), its node features, the env's latti
 step). Crashed episodes are dropped by default (``keep_crashed: true`` keeps them, flagged in
 ``extras["crashed"]``).
 
-Run from the checkout (writes deep_irl/datasets/highway.npz and a summary into the Hydra output folder):
+Run from the checkout (writes data/highway.npz and a summary into the Hydra output folder):
 
     OMP_NUM_THREADS=1 python scripts/collect_highway.py
     OMP_NUM_THREADS=1 python scripts/collect_highway.py episodes=40 seed=1 output=highway_big.npz
@@ -27,9 +27,9 @@ from hydra.utils import to_absolute_path
 from omegaconf import DictConfig, OmegaConf
 
 import deep_irl
-from deep_irl.data import LatticeDataset
-from deep_irl.envs.driving import ego_facts, expert_policy
-from deep_irl.envs.highway import ACTION_NAMES, FEATURE_NAMES, HighwaySettings, Lattice, make_env
+from deep_irl.data import TTCLatticeDataset
+from deep_irl.envs.highway import ACTION_NAMES, FEATURE_NAMES, HighwaySettings, TTCLattice, make_env
+from deep_irl.envs.policies import ego_facts, expert_policy
 
 
 def collect(
@@ -38,13 +38,13 @@ def collect(
     seed: int = 0,
     keep_crashed: bool = False,
     max_steps: int | None = None,
-) -> tuple[LatticeDataset, dict]:
+) -> tuple[TTCLatticeDataset, dict]:
     """Run the expert for ``episodes`` episodes (seeds seed, seed + 1, ...) and record every
     decision. Returns the dataset and a summary (crashes, decisions, wall time)."""
     env = make_env(settings)
     policy = expert_policy(settings)
     cap = settings.max_steps if max_steps is None else max_steps
-    lattices: list[Lattice] = []
+    lattices: list[TTCLattice] = []
     rows: list[dict[str, Any]] = []
     summary: dict[str, Any] = {"episodes": episodes, "crashed_episodes": [], "episode_lengths": []}
     t0 = time.perf_counter()
@@ -147,7 +147,7 @@ def collect(
         "true_reward": "finite_mdp state reward on each node (action reward in meta.action_reward)",
         "docs": "docs/highway.md",
     }
-    ds = LatticeDataset(
+    ds = TTCLatticeDataset(
         node_features=np.stack([p.features for p in pads]).astype(np.float32),
         next_state=np.stack([p.next_state for p in pads]).astype(np.int64),
         available=np.stack([p.available for p in pads]),
@@ -177,7 +177,7 @@ def settings_from_cfg(cfg: DictConfig) -> HighwaySettings:
     )
 
 
-@hydra.main(version_base="1.3", config_path="../deep_irl/conf", config_name="collect_highway")
+@hydra.main(version_base="1.3", config_path="../conf", config_name="collect_highway")
 def main(cfg: DictConfig) -> None:
     """Collect, save to ``cfg.output`` (relative to where the command ran), write a summary."""
     out_dir = HydraConfig.get().runtime.output_dir

@@ -32,10 +32,10 @@ def main(argv: list[str] | None = None) -> None:
 
     from deep_irl.app.common import load_trained
     from deep_irl.envs.demos import EVAL_SEEDS_START, style_settings, target_speeds_of
-    from deep_irl.envs.driving import LatticePlanner, run_episode
     from deep_irl.envs.highway import DRIVER_FEATURE_NAMES, make_env
+    from deep_irl.envs.policies import TTCPlanner
     from deep_irl.envs.traffic import lane_neighbours
-    from deep_irl.eval.driving import reward_fn
+    from deep_irl.eval.driving import reward_fn, run_episode
 
     names = list(DRIVER_FEATURE_NAMES)
     run = Path(args.runs_dir) / f"highway_drivers_{args.style}_s{args.seed}"
@@ -45,7 +45,7 @@ def main(argv: list[str] | None = None) -> None:
         if args.target_speeds is None
         else style_settings(args.density, target_speeds=args.target_speeds)
     )
-    policy = LatticePlanner(reward_fn(model), settings)
+    policy = TTCPlanner(reward_fn(model), settings)
     env = make_env(settings)
     out = []
     for k in range(args.episodes):

@@ -113,7 +113,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, nargs="+", default=[0])
     ap.add_argument("--jobs", type=int, default=1)
-    ap.add_argument("--out", default="docs/incomplete_demos.json")
+    ap.add_argument("--out", default="docs/results/incomplete_demos.json")
     ap.add_argument("--table", metavar="JSON", help="only print the table of an earlier run's JSON")
     args = ap.parse_args()
     if args.table:

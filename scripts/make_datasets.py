@@ -1,6 +1,6 @@
 """Generate the benchmark datasets: ObjectWorld, BinaryWorld and the navigation maps (docs/worlds.md).
 
-Run: ``python scripts/make_datasets.py`` (writes deep_irl/datasets/objectworld.npz, binaryworld.npz and
+Run: ``python scripts/make_datasets.py`` (writes data/objectworld.npz, binaryworld.npz and
 navigation.npz; the same ``--seed`` gives the same files' arrays).
 """
 
@@ -13,6 +13,7 @@ import time
 import numpy as np
 
 from deep_irl.data import load_dataset
+from deep_irl.data.experts import ExpertWorld
 from deep_irl.data.worlds import make_binaryworld, make_car_lattice, make_navigation, make_objectworld
 
 WORLDS = ("objectworld", "binaryworld", "navigation", "car_lattice")
@@ -23,8 +24,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument(
         "--out",
-        default="deep_irl/datasets",
-        help="output folder (default: deep_irl/datasets, the shipped files)",
+        default="data",
+        help="output folder (default: data, the shipped files)",
     )
     p.add_argument("--seed", type=int, default=0, help="seed of every world (default: 0)")
     p.add_argument("--only", choices=WORLDS, nargs="+", default=list(WORLDS), help="worlds to generate")
@@ -63,13 +64,10 @@ def main(argv: list[str] | None = None) -> None:
     """Generate, save, reload (validates the files) and summarise the selected worlds."""
     args = parse_args(argv)
     os.makedirs(args.out, exist_ok=True)
+    world = ExpertWorld(args.maps, args.size, args.demos_per_map, args.demo_length, args.seed)
     makers = {
-        "objectworld": lambda: make_objectworld(
-            args.maps, args.size, args.demos_per_map, args.demo_length, args.seed
-        ),
-        "binaryworld": lambda: make_binaryworld(
-            args.maps, args.size, args.demos_per_map, args.demo_length, args.seed
-        ),
+        "objectworld": lambda: make_objectworld(world),
+        "binaryworld": lambda: make_binaryworld(world),
         "navigation": lambda: make_navigation(
             args.nav_terrains, args.nav_size, args.goals_per_terrain, tuple(args.paths_per_goal), args.seed
         ),

@@ -5,7 +5,7 @@ defensive): they never plan on the lattice, so collecting with ``--lane-changes 
 same decisions and lattices but for that availability (tests/test_drivers.py checks it). Not for
 ``vi``, whose decisions come from the lattice: recollect it.
 
-    python scripts/migrate_lane_changes.py deep_irl/datasets/highway_idm.npz ...
+    python scripts/migrate_lane_changes.py data/highway_idm.npz ...
 """
 
 from __future__ import annotations

@@ -10,8 +10,8 @@ resolution and origin convert them; a bare .npy has resolution 1 and origin (0, 
 .yaml of the same stem lies beside it). The planner is :func:`deep_irl.export.costmap.plan_on_costmap`
 (Dijkstra, 8-connected by default, no corner cutting; path cost = sum of visited cells' costs,
 start and goal included). ``--expert`` overlays a recorded path: a CSV of world (x, y) metres
-(see docs/ros_maps.md) or a .npy (L, 2) of (row, col) cells. Prints the path's length and cost;
-exits with status 3 when the goal is unreachable (1: bad input, 2: bad arguments). docs/ros_maps.md has the details.
+(see docs/nav2.md) or a .npy (L, 2) of (row, col) cells. Prints the path's length and cost;
+exits with status 3 when the goal is unreachable (1: bad input, 2: bad arguments). docs/nav2.md has the details.
 """
 
 from __future__ import annotations
@@ -24,7 +24,8 @@ from pathlib import Path
 import numpy as np
 
 from deep_irl.export.costmap import costmap_path_cost, load_costmap, path_length, plan_on_costmap
-from deep_irl.io.ros_map import RosMapError, densify_cells, load_ros_map, read_path_csv
+from deep_irl.io.recorded_paths import densify_cells, read_path_csv
+from deep_irl.io.ros_map import RosMapError, load_ros_map
 
 
 def load_expert(path: str, costmap) -> np.ndarray:

@@ -9,7 +9,7 @@ The export folder (``deep-irl-export`` of a ``experiment=car_lattice`` run) hold
 network (``reward.onnx``, read with onnxruntime: no training code), the primitive file it was
 trained with (``primitives.json``, checked against the SHA-256 in the model card) and the learned
 primitive penalties (model card). The planner is Dijkstra over lattice poses
-(:func:`deep_irl.data.lattice_search.least_cost_lattice_path`): the cheapest primitive sequence
+(:func:`deep_irl.planning.search.least_cost_pose_path`): the cheapest primitive sequence
 from the start pose (heading index K, row R, col C) to the goal cell (any heading), each primitive
 costing len(p) x mean cell cost over its swept cells + w . phi(p). Without ``--start``/``--goal``
 the first demonstration on the map (or demonstration ``--path J``) is planned and drawn beside the
@@ -27,19 +27,17 @@ import numpy as np
 import torch
 
 from deep_irl.data import load_dataset
-from deep_irl.data.lattice_search import least_cost_lattice_path, path_cost, primitive_costs
 from deep_irl.export.loader import load_reward_model
 from deep_irl.export.onnx_model import sha256
 from deep_irl.mdp import StateLatticeMDP
 from deep_irl.mdp.primitives import read_primitives
+from deep_irl.planning.search import least_cost_pose_path, pose_path_cost, primitive_costs
 
 
 def resolve(path: str) -> str:
-    if path.startswith("pkg://"):
-        import deep_irl
+    from deep_irl.app.common import resolve_path  # pkg:// names, wheel or checkout
 
-        return str(Path(deep_irl.__file__).parent / path[len("pkg://") :])
-    return path
+    return str(resolve_path(path))
 
 
 def plan(export: Path, features, passable, start, goal, feature_names=None):
@@ -64,7 +62,7 @@ def plan(export: Path, features, passable, start, goal, feature_names=None):
     s0 = (k * H + r) * W + c
     if not bool(mdp.state_mask.reshape(-1)[s0]):
         raise SystemExit(f"start pose {start} is impassable or a dead end on this map")
-    res = least_cost_lattice_path(mdp, 0, edge, s0, mdp.terminal[0].numpy())
+    res = least_cost_pose_path(mdp, 0, edge, s0, mdp.terminal[0].numpy())
     if res is None:
         return None, None, prims, cell, mdp, edge
     states, acts, total = res
@@ -162,7 +160,7 @@ def main(argv: list[str] | None = None) -> int:
         if expert is not None:
             H, W = passable.shape
             flat = lambda s: (s[:, 0] * H + s[:, 1]) * W + s[:, 2]  # noqa: E731
-            result["expert_learned_cost"] = path_cost(mdp, edge, flat(expert), expert[:-1, 3])
+            result["expert_learned_cost"] = pose_path_cost(mdp, edge, flat(expert), expert[:-1, 3])
     title = f"map {m}: {result.get('primitives', 0)} primitives, learned cost {result.get('learned_cost', float('nan')):.3g}"
     draw(args.out, cell, passable, steps, prims, expert, title)
     result["png"] = args.out

@@ -21,10 +21,10 @@ trains with another seed on another split).
     python scripts/run_benchmarks.py --only objectworld --demos 16 --jobs 2
     python scripts/run_benchmarks.py --report                   # tables from the runs finished so far
 
-Writes docs/results_tables.md and docs/results.json (per-seed values; --out elsewhere);
-docs/results.md quotes the tables. Each run is a
-plain ``deep-irl-train`` invocation whose run directory stays under outputs/benchmarks/; a run
-that finished is not run again, so an interrupted benchmark resumes where it stopped.
+Writes docs/results/results_tables.md and docs/results/results.json (per-seed values; --out
+elsewhere); docs/results.md quotes the tables. Each run is a plain ``deep-irl-train`` invocation
+whose run directory stays under outputs/benchmarks/; a run that finished is not run again, so an
+interrupted benchmark resumes where it stopped.
 """
 
 from __future__ import annotations
@@ -34,6 +34,7 @@ import json
 import os
 import subprocess
 import sys
+import textwrap
 import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
@@ -70,11 +71,12 @@ def world_file(world: str, seed: int, base: Path) -> Path:
     """The fresh world of seed ``seed`` (generated once, then reused)."""
     path = base / "worlds" / f"{world}_s{seed}.npz"
     if not path.exists():
+        from deep_irl.data.experts import ExpertWorld
         from deep_irl.data.worlds import make_binaryworld, make_objectworld
 
         make = make_objectworld if world == "objectworld" else make_binaryworld
         t0 = time.perf_counter()
-        make(n_maps=16, size=32, demos_per_map=128, demo_length=8, seed=seed).save(path)
+        make(ExpertWorld(n_maps=16, size=32, demos_per_map=128, demo_length=8, seed=seed)).save(path)
         print(f"  world {path.name}: {time.perf_counter() - t0:.0f} s", flush=True)
     return path
 
@@ -215,10 +217,15 @@ def tables(results: list[dict], zero: dict, seeds: list[int], command: str) -> s
     lines = [
         "## Held-out EVD over fresh worlds",
         "",
-        f"Made by `{command}`. Each cell: mean ± sd (sample standard deviation) over seeds {seeds};",
-        "seed s generates world s (16 fresh maps of 32 x 32), splits it 8 / 4 / 4 with split seed s, and",
-        "trains with seed s. Scored on the 4 test maps; hyperparameters and the reported model were",
-        "chosen on the validation maps only. Lower is better. Per-seed values: docs/results.json.",
+        textwrap.fill(
+            f"Made by `{command}`. Each cell: mean ± sd (sample standard deviation) over seeds {seeds}; "
+            "seed s generates world s (16 fresh maps of 32 x 32), splits it 8 / 4 / 4 with split seed s, and "
+            "trains with seed s. Scored on the 4 test maps; hyperparameters and the reported model were "
+            "chosen on the validation maps only. Lower is better. Per-seed values: docs/results/results.json.",
+            100,
+            break_long_words=False,
+            break_on_hyphens=False,
+        ),
         "",
     ]
     for world in WORLDS:
@@ -275,7 +282,7 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--peer", nargs="*", type=int, default=DEMOS, help="demos counts with the peer-style row")
     ap.add_argument("--report", action="store_true", help="tables from the finished runs only (run nothing)")
     ap.add_argument("--jobs", type=int, default=1)
-    ap.add_argument("--out", default=str(ROOT / "docs"))
+    ap.add_argument("--out", default=str(ROOT / "docs" / "results"))
     ap.add_argument("--runs-dir", default=str(ROOT / "outputs" / "benchmarks"))
     ap.add_argument(
         "--conv-overrides",

@@ -4,12 +4,13 @@ trained on the same paths projected to cells, over seeds.
 For each seed (training seed and map split): ``deep-irl-train experiment=car_lattice`` and
 ``deep-irl-train experiment=navigation data.path=<the projected paths>`` (cell_mlp, costs,
 reach_goal), both judged on the same held-out maps. The grid model's planned paths are then checked
-for drivability (:func:`deep_irl.eval.lattice.drivable`): can a car with the lattice's turning
+for drivability (:func:`deep_irl.eval.pose_lattice.drivable`): can a car with the lattice's turning
 radius, starting in the expert's heading, follow the path within 0 / 1 cells of it?
 
     python scripts/run_car_lattice.py --seeds 0 1 2 --jobs 2
 
-Writes docs/car_lattice_results.md and .json (``--out`` elsewhere); run directories stay under
+Writes docs/car_lattice_results.md and docs/results/car_lattice_results.json (``--out STEM``
+elsewhere: STEM.md, and STEM.json in a results/ folder beside it); run directories stay under
 outputs/car_lattice/.
 """
 
@@ -20,6 +21,7 @@ import json
 import os
 import subprocess
 import sys
+import textwrap
 import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
@@ -28,7 +30,7 @@ import numpy as np
 import torch
 
 ROOT = Path(__file__).resolve().parents[1]
-DATA = ROOT / "deep_irl" / "datasets" / "car_lattice.npz"
+DATA = ROOT / "data" / "car_lattice.npz"
 
 
 def train(overrides: list[str], run_dir: Path) -> dict:
@@ -51,9 +53,10 @@ def drivability(grid_run: Path, cells_path: Path, seed: int) -> dict:
     """Share of the grid model's held-out planned paths a car can follow (tube 0 and 1 cell)."""
     from deep_irl.app.common import load_trained
     from deep_irl.data import Problem, load_dataset
-    from deep_irl.data.dataset import _group_split
-    from deep_irl.eval.lattice import drivable
+    from deep_irl.data.base import group_split as _group_split
     from deep_irl.eval.metrics import planned_paths
+    from deep_irl.eval.pose_lattice import drivable
+    from deep_irl.planning import PlannerSpec
 
     lat = load_dataset(DATA)
     grid = load_dataset(cells_path)
@@ -61,7 +64,9 @@ def drivability(grid_run: Path, cells_path: Path, seed: int) -> dict:
     _, _, test_maps = _group_split(grid.n_maps, grid.map_group, [0.6, 0.2, 0.2], seed)
     test = grid.subset(test_maps)
     model, cfg = load_trained(grid_run, len(grid.feature_names))
-    p = Problem(test, horizon="demos", horizon_factor=float(cfg.planner.horizon_factor), reach_goal=True)
+    p = Problem(
+        test, PlannerSpec(horizon="demos", horizon_factor=float(cfg.planner.horizon_factor), reach_goal=True)
+    )
     b = p.batch()
     planned = planned_paths(b.mdp, model(b.features), b.demos)
     order = [j for j in range(len(grid)) if int(grid.traj_map[j]) in set(test_maps)]
@@ -91,10 +96,15 @@ def table(rows: list[dict], seeds: list[int], command: str, dropped: int) -> str
     lines = [
         "# Car lattice results",
         "",
-        f"Made by `{command}` (mean ± std over seeds {seeds}; each seed trains with another seed on another",
-        "map split, by terrain; held-out = the test maps). The grid model is trained on the same paths",
-        f"projected to the cells they sweep ({dropped} of the dataset's paths squeeze diagonally between two",
-        "blocked cells and cannot be projected; they are left out of its data).",
+        textwrap.fill(
+            f"Made by `{command}` (mean ± std over seeds {seeds}; each seed trains with another seed on another "
+            "map split, by terrain; held-out = the test maps). The grid model is trained on the same paths "
+            f"projected to the cells they sweep ({dropped} of the dataset's paths squeeze diagonally between two "
+            "blocked cells and cannot be projected; they are left out of its data).",
+            100,
+            break_long_words=False,
+            break_on_hyphens=False,
+        ),
         "",
         "| model | success | MHD (cells) | reach | true-cost excess | heading error (deg) | turn share (expert) | reverse share (expert) | NLL | drivable (tube 0 / 1) |",
         "|---|---|---|---|---|---|---|---|---|---|",
@@ -184,7 +194,9 @@ def main(argv=None) -> int:
     command = "python scripts/run_car_lattice.py --seeds " + " ".join(map(str, args.seeds))
     text = table(rows, args.seeds, command, int(grid_ds.meta["dropped_paths"]))
     Path(args.out + ".md").write_text(text)
-    Path(args.out + ".json").write_text(json.dumps(rows, indent=1, default=float))
+    out_json = Path(args.out).parent / "results" / (Path(args.out).name + ".json")
+    out_json.parent.mkdir(parents=True, exist_ok=True)
+    out_json.write_text(json.dumps(rows, indent=1, default=float))
     print(text)
     return 0
 

@@ -20,7 +20,11 @@ and the learned reward over the nodes of every expert's evaluation lattices.
 
     python scripts/run_driver_benchmark.py                         # the full protocol (100 episodes a cell)
     python scripts/run_driver_benchmark.py --episodes 5 5 10 --workers 2   # fewer episodes per density
-    python scripts/run_driver_benchmark.py --render                # the doc from <out>/highway_drivers.json
+    python scripts/run_driver_benchmark.py --render                # the doc from <out>/results/highway_drivers.json
+
+Writes docs/highway_results.md and docs/results/highway_drivers.json (``--out`` elsewhere: the page
+in <out>, the JSON in <out>/results). The page's hand-written reading of the numbers, everything
+below ``NOTES_MARK``, is kept when the page is rendered again.
 """
 
 from __future__ import annotations
@@ -31,6 +35,7 @@ import json
 import os
 import subprocess
 import sys
+import textwrap
 import time
 from concurrent.futures import ProcessPoolExecutor
 from fractions import Fraction
@@ -42,6 +47,8 @@ ROOT = Path(__file__).resolve().parents[1]
 STYLES = ["idm", "aggressive", "defensive", "vi"]
 TRAIN_DENSITIES = [0.6, 1.0]
 KEYS = ("crash_rate", "mean_speed", "lane_changes_per_km", "mean_headway")
+PAGE = ROOT / "docs" / "highway_results.md"
+NOTES_MARK = "<!-- Written by hand below this line; scripts/run_driver_benchmark.py keeps it. -->"
 
 
 def sh(args: list[str]) -> None:
@@ -63,9 +70,9 @@ def run_dir(args, style: str, seed: int) -> Path:
 def train_split(style: str, seed: int):
     """The training part of a style's data, as deep-irl-train splits it (densities 0.6, 1.0)."""
     from deep_irl.app.common import resolve_path, select_densities
-    from deep_irl.data import LatticeDataset
+    from deep_irl.data import TTCLatticeDataset
 
-    ds = LatticeDataset.load(resolve_path(f"pkg://datasets/highway_{style}.npz"))
+    ds = TTCLatticeDataset.load(resolve_path(f"pkg://datasets/highway_{style}.npz"))
     return select_densities(ds, TRAIN_DENSITIES).split([0.6, 0.2, 0.2], seed=seed)[0]
 
 
@@ -81,7 +88,7 @@ def bc_model(style: str, seed: int):
 def make_policy(kind: str, style: str, seed: int, settings, runs_dir: str):
     """A policy by kind (learned / bc / expert / speed_risk / idle / random)."""
     from deep_irl.envs.demos import RecordingExpert
-    from deep_irl.envs.driving import LatticePlanner
+    from deep_irl.envs.policies import TTCPlanner
     from deep_irl.eval.driving import baseline_policy, reward_fn
 
     if kind == "learned":
@@ -93,7 +100,7 @@ def make_policy(kind: str, style: str, seed: int, settings, runs_dir: str):
             len(DRIVER_FEATURE_NAMES),
             feature_names=list(DRIVER_FEATURE_NAMES),
         )
-        return LatticePlanner(reward_fn(model), settings), model
+        return TTCPlanner(reward_fn(model), settings), model
     if kind == "bc":
         return ClassifierPolicy(bc_model(style, seed), settings), None
     if kind == "expert":
@@ -105,9 +112,9 @@ class ClassifierPolicy:
     """Behaviour cloning in closed loop: the classifier's most likely action at the lattice root."""
 
     def __init__(self, model, settings) -> None:
-        from deep_irl.envs.driving import LatticePlanner
+        from deep_irl.envs.policies import TTCPlanner
 
-        self.model, self.planner = model, LatticePlanner(None, settings)
+        self.model, self.planner = model, TTCPlanner(None, settings)
 
     def __call__(self, env) -> int:
         from deep_irl.training.bc import classifier_inputs, predict_actions
@@ -170,11 +177,11 @@ def cell_jobs(base: dict, episodes: int) -> list[dict]:
 
 
 def merge_cell(chunks: list[dict]) -> dict:
-    """One cell's result from its chunks (in order): merged evaluate() metrics, the cell's keys, and
+    """One cell's result from its chunks (in order): merged drive_policy() metrics, the cell's keys, and
     the expert's lattices and actions concatenated."""
-    from deep_irl.envs.driving import merge_evaluations
+    from deep_irl.eval.driving import merge_drives
 
-    out = merge_evaluations([{**c, "seed": c["eval_seed"]} for c in chunks])
+    out = merge_drives([{**c, "seed": c["eval_seed"]} for c in chunks])
     job = {
         k: v
         for k, v in chunks[0].items()
@@ -188,7 +195,7 @@ def merge_cell(chunks: list[dict]) -> dict:
 
 
 def drive_job(job: dict) -> dict:
-    """One chunk of a (density, policy) cell: evaluate() metrics, plus the expert's lattices and
+    """One chunk of a (density, policy) cell: drive_policy() metrics, plus the expert's lattices and
     actions (cached under <runs-dir>/cells)."""
     import pickle
 
@@ -207,12 +214,12 @@ def _drive(job: dict) -> dict:
     import torch
 
     from deep_irl.envs.demos import EVAL_SEEDS_START, style_settings
-    from deep_irl.envs.driving import evaluate
+    from deep_irl.eval.driving import drive_policy
 
     torch.set_num_threads(1)
     settings = style_settings(job["density"]).replace(max_steps=job["max_steps"])
     policy, _ = make_policy(job["kind"], job["style"], job["seed"], settings, job["runs_dir"])
-    out = evaluate(policy, job["count"], seed=EVAL_SEEDS_START + job["first"], settings=settings)
+    out = drive_policy(policy, job["count"], seed=EVAL_SEEDS_START + job["first"], settings=settings)
     out = {**out, "eval_seed": out["seed"], **job}  # job["seed"] is the training seed
     if job["kind"] == "expert":
         out["expert_lattices"] = policy.lattices
@@ -228,7 +235,7 @@ def _drive(job: dict) -> dict:
 
 def agreement(kind: str, style: str, seed: int, lattices, actions, runs_dir: str) -> float:
     """Share of the expert's decisions (its own states) on which the policy takes the same action."""
-    from deep_irl.envs.driving import plan_root
+    from deep_irl.envs.policies import plan_root
     from deep_irl.eval.driving import BASELINE_REWARDS, reward_fn
     from deep_irl.training.bc import classifier_inputs, predict_actions
 
@@ -284,7 +291,7 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--out", default=str(ROOT / "docs"))
     ap.add_argument("--runs-dir", default=str(ROOT / "outputs" / "benchmarks"))
     ap.add_argument(
-        "--render", action="store_true", help="only rebuild the doc from <out>/highway_drivers.json"
+        "--render", action="store_true", help="only rebuild the doc from <out>/results/highway_drivers.json"
     )
     ap.add_argument(
         "--before",
@@ -297,7 +304,7 @@ def main(argv: list[str] | None = None) -> None:
     before = json.loads(Path(args.before).read_text()) if args.before else None
     if args.render:
         (out / "highway_results.md").write_text(
-            render(json.loads((out / "highway_drivers.json").read_text()), before)
+            render(json.loads((out / "results" / "highway_drivers.json").read_text()), before)
         )
         return
     eps = dict(
@@ -392,8 +399,8 @@ def main(argv: list[str] | None = None) -> None:
         "ranking": ranking,
         "wall_s": time.perf_counter() - t0,
     }
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "highway_drivers.json").write_text(json.dumps(doc, indent=1))
+    (out / "results").mkdir(parents=True, exist_ok=True)
+    (out / "results" / "highway_drivers.json").write_text(json.dumps(doc, indent=1))
     (out / "highway_results.md").write_text(render(doc, before))
     print(render(doc, before))
 
@@ -456,44 +463,49 @@ def render(doc: dict, before: dict | None = None) -> str:
     runs = Path(a.get("runs_dir") or "")
     if runs.name and runs.name != "benchmarks":
         cmd += f" --runs-dir outputs/{runs.name}"
-    if a.get("before"):
-        cmd += f" --before docs/{Path(a['before']).name}"
+    if a.get("before"):  # as typed, or where benchmark JSONs live
+        b = Path(a["before"])
+        cmd += f" --before {b if not b.is_absolute() else Path('docs/results') / b.name}"
     if a.get("before_note"):
         cmd += ' --before-note "..."'
     cmd = "OMP_NUM_THREADS=1 " + cmd
     lines = [
         "# Highway: rewards learned from highway-env's own drivers, in traffic never seen",
         "",
-        f"Made by `{cmd}` (its last invocation {doc['wall_s'] / 60:.0f} min with {a['workers']} worker(s) on a "
-        "2-core machine shared with other jobs; each cell is driven in chunks of "
-        f"{CHUNK} episodes, and chunks driven by earlier invocations with the same settings are reused "
-        "from `<runs-dir>/cells`); the data by "
-        "`python scripts/collect_drivers.py` (docs/highway.md). "
-        + (
-            f"Ego target speeds (the lattice's speed layers): {', '.join(f'{v:g}' for v in doc['target_speeds'])} m/s. "
-            if doc.get("target_speeds")
-            else ""
-        )
-        + (
-            f"Collision nodes: {doc['collisions']}; lane changes: {doc.get('lane_changes', 'any')} "
-            '(docs/highway.md, "Collision nodes", "Lane changes"). '
-            if doc.get("collisions")
-            else ""
-        )
-        + "Styles: highway-env's `IDMVehicle`, "
-        "`AggressiveVehicle`, `DefensiveVehicle` driving the ego, and the lattice VI expert (`vi`). "
-        "Trained on densities 0.6 and 1.0 (`experiment=highway_drivers`), "
-        f"{len(a['seeds'])} training seeds (each its own split by episode); "
-        "evaluated closed loop on highway-fast-v0 (simulation_frequency 15) at each density on the "
-        "evaluation seeds 100000.. (never collected), "
-        + ", ".join(f"{v} episodes at density {k}" for k, v in eps.items())
-        + ". Learned and BC: mean ± std over training seeds; the other policies are driven once on the same episodes.",
+        _para(
+            f"Made by `{cmd}` (its last invocation {doc['wall_s'] / 60:.0f} min with {a['workers']} worker(s) on a "
+            "2-core machine shared with other jobs; each cell is driven in chunks of "
+            f"{CHUNK} episodes, and chunks driven by earlier invocations with the same settings are reused "
+            "from `<runs-dir>/cells`); the data by "
+            "`python scripts/collect_drivers.py` (docs/highway.md). "
+            + (
+                f"Ego target speeds (the lattice's speed layers): {', '.join(f'{v:g}' for v in doc['target_speeds'])} m/s. "
+                if doc.get("target_speeds")
+                else ""
+            )
+            + (
+                f"Collision nodes: {doc['collisions']}; lane changes: {doc.get('lane_changes', 'any')} "
+                '(docs/highway.md, "Collision nodes", "Lane changes"). '
+                if doc.get("collisions")
+                else ""
+            )
+            + "Styles: highway-env's `IDMVehicle`, "
+            "`AggressiveVehicle`, `DefensiveVehicle` driving the ego, and the lattice VI expert (`vi`). "
+            "Trained on densities 0.6 and 1.0 (`experiment=highway_drivers`), "
+            f"{len(a['seeds'])} training seeds (each its own split by episode); "
+            "evaluated closed loop on highway-fast-v0 (simulation_frequency 15) at each density on the "
+            "evaluation seeds 100000.. (never collected), "
+            + ", ".join(f"{v} episodes at density {k}" for k, v in eps.items())
+            + ". Learned and BC: mean ± std over training seeds; the other policies are driven once on the same episodes."
+        ),
         "",
-        "Columns: crash rate; mean forward speed (m/s); lane changes per km (changes of the ego's lane id);"
-        " W1 headway: Wasserstein-1 distance (s) between the policy's time-headway distribution and the"
-        " expert's (headway to the leader in the ego's lane after every step, where one is within 100 m);"
-        " lane share: share of steps in lanes 0/1/2 (0 left-most); agreement: share of the expert's own"
-        " decisions (its states on these episodes) on which the policy picks the same meta-action.",
+        _para(
+            "Columns: crash rate; mean forward speed (m/s); lane changes per km (changes of the ego's lane id);"
+            " W1 headway: Wasserstein-1 distance (s) between the policy's time-headway distribution and the"
+            " expert's (headway to the leader in the ego's lane after every step, where one is within 100 m);"
+            " lane share: share of steps in lanes 0/1/2 (0 left-most); agreement: share of the expert's own"
+            " decisions (its states on these episodes) on which the policy picks the same meta-action."
+        ),
         "",
     ]
     for style in a["styles"]:
@@ -522,10 +534,22 @@ def render(doc: dict, before: dict | None = None) -> str:
     if before is not None:
         lines += compare_lines(before, doc)
     lines += ranking_lines(doc)
-    notes = ROOT / "docs" / "highway_results_notes.md"
-    if notes.exists():  # the reading of the numbers, written after a run (kept across --render)
-        lines += [notes.read_text().rstrip(), ""]
+    lines += kept_notes()
     return "\n".join(lines) + "\n"
+
+
+def _para(text: str) -> str:
+    """A paragraph of the page, wrapped at the docs' 100 characters."""
+    return textwrap.fill(text, 100, break_long_words=False, break_on_hyphens=False)
+
+
+def kept_notes() -> list[str]:
+    """The reading of the numbers, written by hand after a run: everything below NOTES_MARK in the
+    current docs/highway_results.md (kept across --render and new runs)."""
+    text = PAGE.read_text() if PAGE.exists() else ""
+    if NOTES_MARK not in text:
+        return []
+    return [NOTES_MARK, "", text.split(NOTES_MARK, 1)[1].strip()]
 
 
 def targets(doc: dict) -> list[str]:
@@ -593,13 +617,15 @@ def compare_lines(before: dict, after: dict) -> list[str]:
     lines = [
         "## Before / after: " + (", ".join(changes) or "the same settings"),
         "",
-        f"Before: {Path(before['args'].get('runs_dir', 'an earlier run')).name}; after: this run"
-        + (f" ({note})" if note else "")
-        + ". Both drove the evaluation seeds 100000.. (episodes per density: before "
-        + ", ".join(f"{k}: {v}" for k, v in before.get("episodes", {}).items())
-        + "; after "
-        + ", ".join(f"{k}: {v}" for k, v in after.get("episodes", {}).items())
-        + "). Each entry: before → after, mean over training seeds for learned and BC.",
+        _para(
+            f"Before: {Path(before['args'].get('runs_dir', 'an earlier run')).name}; after: this run"
+            + (f" ({note})" if note else "")
+            + ". Both drove the evaluation seeds 100000.. (episodes per density: before "
+            + ", ".join(f"{k}: {v}" for k, v in before.get("episodes", {}).items())
+            + "; after "
+            + ", ".join(f"{k}: {v}" for k, v in after.get("episodes", {}).items())
+            + "). Each entry: before → after, mean over training seeds for learned and BC."
+        ),
         "",
         "| style | density | policy | " + " | ".join(m[1] for m in measures) + " |",
         "|---|---|---|" + "---|" * len(measures),
@@ -625,10 +651,12 @@ def ranking_lines(doc: dict) -> list[str]:
     lines = [
         "## Do the learned rewards rank the styles?",
         "",
-        "Spearman's rho between a feature and the learned reward over the real nodes of every "
-        "expert's evaluation lattices (all styles and densities pooled, the same nodes for every "
-        "reward); mean ± std over training seeds. Read: a reward that weights speed higher has a "
-        "larger rho(speed); one that wants shorter headways a smaller rho(headway).",
+        _para(
+            "Spearman's rho between a feature and the learned reward over the real nodes of every "
+            "expert's evaluation lattices (all styles and densities pooled, the same nodes for every "
+            "reward); mean ± std over training seeds. Read: a reward that weights speed higher has a "
+            "larger rho(speed); one that wants shorter headways a smaller rho(headway)."
+        ),
         "",
         "| style | " + " | ".join(feats) + " |",
         "|---|" + "---|" * len(feats),
@@ -640,9 +668,11 @@ def ranking_lines(doc: dict) -> list[str]:
         ha, hd = np.mean(rk["aggressive"]["headway"]), np.mean(rk["defensive"]["headway"])
         lines += [
             "",
-            f"Aggressive vs defensive: rho(speed) {sa:.2f} vs {sd:.2f} "
-            f"({'higher: as expected' if sa > sd else 'not higher: missed'}); rho(headway) {ha:.2f} vs {hd:.2f} "
-            f"({'lower: as expected' if ha < hd else 'not lower: missed'}).",
+            _para(
+                f"Aggressive vs defensive: rho(speed) {sa:.2f} vs {sd:.2f} "
+                f"({'higher: as expected' if sa > sd else 'not higher: missed'}); rho(headway) {ha:.2f} vs {hd:.2f} "
+                f"({'lower: as expected' if ha < hd else 'not lower: missed'})."
+            ),
         ]
     return lines + [""]
 

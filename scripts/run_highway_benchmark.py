@@ -8,6 +8,9 @@ learned reward. The expert, IDLE and random baselines are driven once, on the sa
 
     python scripts/run_highway_benchmark.py                      # 3 seeds, 50 episodes (~25 min)
     python scripts/run_highway_benchmark.py --seeds 0 --episodes 5 --out /tmp/hw   # a quick look
+
+Writes docs/highway_lattice_results.md and docs/results/highway_lattice_results.json (``--out``
+elsewhere: the page in <out>, the JSON in <out>/results).
 """
 
 from __future__ import annotations
@@ -17,6 +20,7 @@ import json
 import os
 import subprocess
 import sys
+import textwrap
 from pathlib import Path
 
 import numpy as np
@@ -45,11 +49,13 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--out", default=str(ROOT / "docs"))
     ap.add_argument("--runs-dir", default=str(ROOT / "outputs" / "benchmarks"))
     ap.add_argument(
-        "--render", action="store_true", help="only rebuild the table from <out>/highway_lattice_results.json"
+        "--render",
+        action="store_true",
+        help="only rebuild the table from <out>/results/highway_lattice_results.json",
     )
     args = ap.parse_args(argv)
     if args.render:
-        rows = json.loads((Path(args.out) / "highway_lattice_results.json").read_text())
+        rows = json.loads((Path(args.out) / "results" / "highway_lattice_results.json").read_text())
         (Path(args.out) / "highway_lattice_results.md").write_text(table(rows, args))
         return
     per_seed = []
@@ -88,15 +94,20 @@ def main(argv: list[str] | None = None) -> None:
         )
     md = table(per_seed, args)
     out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
+    (out / "results").mkdir(parents=True, exist_ok=True)
     (out / "highway_lattice_results.md").write_text(md)
-    (out / "highway_lattice_results.json").write_text(json.dumps(per_seed, indent=2))
+    (out / "results" / "highway_lattice_results.json").write_text(json.dumps(per_seed, indent=2))
     print(md)
 
 
 def _ms(xs: list[float], fmt: str = "{:.3f}") -> str:
     v = np.asarray(xs, dtype=float)
     return f"{fmt.format(v.mean())} ± {fmt.format(v.std())}" if len(v) > 1 else fmt.format(v.mean())
+
+
+def _para(text: str) -> str:
+    """A paragraph of the page, wrapped at the docs' 100 characters."""
+    return textwrap.fill(text, 100, break_long_words=False, break_on_hyphens=False)
 
 
 def table(rows: list[dict], args) -> str:
@@ -107,10 +118,12 @@ def table(rows: list[dict], args) -> str:
     lines = [
         "# Highway lattice: learned reward, judged by driving",
         "",
-        f"Made by `{cmd}`: {len(rows)} training seed(s) (each with its own split by episode), "
-        f"{args.episodes} evaluation episodes each (highway-fast-v0, evaluation seeds "
-        f"{args.eval_seed}..{args.eval_seed + args.episodes - 1}, the expert's settings of docs/highway.md). "
-        "Learned: mean ± std over seeds; baselines are driven once on the same episodes.",
+        _para(
+            f"Made by `{cmd}`: {len(rows)} training seed(s) (each with its own split by episode), "
+            f"{args.episodes} evaluation episodes each (highway-fast-v0, evaluation seeds "
+            f"{args.eval_seed}..{args.eval_seed + args.episodes - 1}, the expert's settings of docs/highway.md). "
+            "Learned: mean ± std over seeds; baselines are driven once on the same episodes."
+        ),
         "",
         "| policy | crash rate | mean return | mean speed (m/s) | right-lane share |",
         "|---|---|---|---|---|",
@@ -123,12 +136,14 @@ def table(rows: list[dict], args) -> str:
             lines.append(f"| {b} | " + " | ".join(f"{rows[0][f'driving/{b}/{k}']:.3f}" for k in keys) + " |")
     lines += [
         "",
-        "Held-out decisions (test episodes): action accuracy "
-        + _ms([r["action_accuracy"] for r in rows])
-        + ", NLL "
-        + _ms([r["nll"] for r in rows], "{:.1e}")
-        + " nats per decision (the expert's choice is a deterministic function of the lattice; the"
-        + " learned reward reproduces it with near certainty).",
+        _para(
+            "Held-out decisions (test episodes): action accuracy "
+            + _ms([r["action_accuracy"] for r in rows])
+            + ", NLL "
+            + _ms([r["nll"] for r in rows], "{:.1e}")
+            + " nats per decision (the expert's choice is a deterministic function of the lattice; the"
+            + " learned reward reproduces it with near certainty)."
+        ),
         "",
         "Does the learned reward rank each feature as the environment's reward does? (Spearman's rho between",
         "feature and reward over the test lattices' nodes; learned: mean over seeds.)",

@@ -15,7 +15,17 @@ import deep_irl
 from deep_irl.testing.imports import find_cycle
 
 ROOT = Path(deep_irl.__file__).parent
-LAYERS = ["files", "mdp", "planning", "rewards", ("data", "io", "envs"), "training", "eval", "export", "app"]
+LAYERS = [
+    ("files", "errors"),
+    "mdp",
+    "planning",
+    "rewards",
+    ("data", "io", "envs"),
+    "training",
+    "eval",
+    "export",
+    "app",
+]
 HELPERS = {"testing", "plotting", "__main__"}
 
 

@@ -8,8 +8,9 @@ import torch
 
 from deep_irl.data import GridDataset, Problem, load_dataset
 from deep_irl.data.augment import GROUPS, Symmetry, action_permutation, augment, transform
+from deep_irl.data.experts import ExpertWorld
 from deep_irl.mdp import MOVES_4, MOVES_8
-from deep_irl.planning import demo_log_likelihood, expected_visitation, soft_value_iteration
+from deep_irl.planning import PlannerSpec, demo_log_likelihood, expected_visitation, soft_value_iteration
 
 D4 = GROUPS["d4"]
 
@@ -89,7 +90,7 @@ def test_symmetries_form_the_dihedral_group():
 @pytest.mark.parametrize("connectivity,slip,goals", [(8, 0.0, False), (4, 0.3, False), (8, 0.0, True)])
 def test_transformed_demonstrations_are_valid_and_planning_commutes(connectivity, slip, goals):
     ds = small_dataset(connectivity, slip, goals)
-    base = Problem(ds, horizon="demos", reach_goal=goals)
+    base = Problem(ds, PlannerSpec(horizon="demos", reach_goal=goals))
     b0 = base.batch()
     r0 = (
         -torch.from_numpy(
@@ -102,7 +103,7 @@ def test_transformed_demonstrations_are_valid_and_planning_commutes(connectivity
         t = transform(ds, s)  # GridDataset validates every cell, move and action on construction
         for j in range(len(ds)):
             assert len(t.trajectories[j]) == len(ds.trajectories[j])
-        prob = Problem(t, horizon="demos", reach_goal=goals)
+        prob = Problem(t, PlannerSpec(horizon="demos", reach_goal=goals))
         b = prob.batch()
         # the same reward, transformed with its map
         r = torch.zeros_like(b.mdp.state_mask, dtype=torch.float64)
@@ -144,7 +145,7 @@ def test_neighbour_channels_follow_the_transform():
     from deep_irl.data.augment import channel_offsets
     from deep_irl.data.worlds.binaryworld import binaryworld_features, make_binaryworld
 
-    ds = make_binaryworld(n_maps=2, size=9, demos_per_map=3, seed=3)
+    ds = make_binaryworld(ExpertWorld(n_maps=2, size=9, demos_per_map=3, seed=3))
     assert channel_offsets(ds)[0] == (-1, -1) and channel_offsets(ds)[4] == (0, 0)
     blue = ds.features[0][4] > 0.5  # the centre channel is the cell's own colour
     for s in D4:

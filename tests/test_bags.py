@@ -7,10 +7,10 @@ import numpy as np
 import pytest
 import torch
 
-from deep_irl.data.lattice_search import least_cost_lattice_path
 from deep_irl.io.bags import BagError, read_bag_poses, snap_to_lattice
 from deep_irl.io.ros_map import cell_to_world
 from deep_irl.mdp import StateLatticeMDP, generate_primitives
+from deep_irl.planning.search import least_cost_pose_path
 
 rosbags = pytest.importorskip("rosbags")
 from rosbags.typesys import Stores, get_typestore  # noqa: E402
@@ -34,7 +34,7 @@ def _truth():
     start = (0 * H + 12) * W + 2
     goal = np.zeros((8, H, W), dtype=bool)
     goal[0, 3, 14] = True
-    states, acts, _ = least_cost_lattice_path(mdp, 0, np.ones((len(PRIMS), H, W)), start, goal)
+    states, acts, _ = least_cost_pose_path(mdp, 0, np.ones((len(PRIMS), H, W)), start, goal)
     steps = np.stack([states // (H * W), (states // W) % H, states % W, np.r_[acts, -1]], 1)
     pts = []
     for k, r, c, a in steps[:-1].tolist():

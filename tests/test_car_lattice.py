@@ -11,13 +11,13 @@ import numpy as np
 import pytest
 import torch
 
-from deep_irl.data import DatasetError, LatticePathDataset, load_dataset
-from deep_irl.data.lattice_search import path_cost, primitive_costs
+from deep_irl.data import DatasetError, PoseLatticeDataset, load_dataset
 from deep_irl.data.worlds import make_car_lattice
-from deep_irl.eval.lattice import drivable
+from deep_irl.eval.pose_lattice import drivable
 from deep_irl.mdp import generate_primitives
 from deep_irl.planning import value_iteration
-from deep_irl.rewards import LatticeReward
+from deep_irl.planning.search import pose_path_cost, primitive_costs
+from deep_irl.rewards import PoseLatticeReward
 
 
 @pytest.fixture(scope="module")
@@ -44,13 +44,13 @@ def test_experts_are_least_cost_by_hard_value_iteration(small):
         _, H, W = mdp.state_shape
         s = (path[:, 0] * H + path[:, 1]) * W + path[:, 2]
         best = -float(hard.values[0, 0].reshape(-1)[s[0]])
-        assert abs(path_cost(mdp, edge, s, path[:-1, 3]) - best) < 1e-6
+        assert abs(pose_path_cost(mdp, edge, s, path[:-1, 3]) - best) < 1e-6
 
 
 def test_dataset_round_trips_and_rejects_bad_steps(small, tmp_path):
     small.save(tmp_path / "c.npz")
     back = load_dataset(tmp_path / "c.npz")
-    assert isinstance(back, LatticePathDataset) and len(back) == len(small)
+    assert isinstance(back, PoseLatticeDataset) and len(back) == len(small)
     assert all(np.array_equal(a, b) for a, b in zip(back.paths, small.paths, strict=True))
     assert back.primitives.sha256 == small.primitives.sha256
 
@@ -58,7 +58,7 @@ def test_dataset_round_trips_and_rejects_bad_steps(small, tmp_path):
         paths = [p.copy() for p in small.paths]
         edit(paths[0])
         with pytest.raises(DatasetError, match=match):
-            LatticePathDataset(
+            PoseLatticeDataset(
                 features=small.features,
                 passable=small.passable,
                 feature_names=small.feature_names,
@@ -79,7 +79,7 @@ def test_dataset_round_trips_and_rejects_bad_steps(small, tmp_path):
 
 def test_lattice_reward_equals_the_numpy_primitive_costs(small):
     torch.manual_seed(1)
-    model = LatticeReward(
+    model = PoseLatticeReward(
         len(small.feature_names), small.primitives, cell="cell_mlp", cell_kwargs={"hidden": 8}
     )
     for p in model.cell.parameters():

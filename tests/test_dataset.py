@@ -4,7 +4,7 @@ validation error (each names the file, the item and the fix)."""
 import numpy as np
 import pytest
 
-from deep_irl.data import FORMAT_VERSION, DatasetError, GridDataset, LatticeDataset, load_dataset
+from deep_irl.data import FORMAT_VERSION, DatasetError, GridDataset, TTCLatticeDataset, load_dataset
 
 
 def small_grid(**kw) -> GridDataset:
@@ -28,7 +28,7 @@ def small_grid(**kw) -> GridDataset:
     return GridDataset(**args)
 
 
-def small_lattice(**kw) -> LatticeDataset:
+def small_lattice(**kw) -> TTCLatticeDataset:
     nxt = np.array([[[1, 2], [1, 1], [2, 2]]] * 2)
     args = dict(
         node_features=np.random.default_rng(0).random((2, 3, 4)).astype(np.float32),
@@ -44,7 +44,7 @@ def small_lattice(**kw) -> LatticeDataset:
         extras={"episode": np.array([0, 0])},
     )
     args.update(kw)
-    return LatticeDataset(**args)
+    return TTCLatticeDataset(**args)
 
 
 def test_grid_round_trip(tmp_path):
@@ -84,7 +84,7 @@ def test_lattice_round_trip_and_tensors(tmp_path):
     ds = small_lattice()
     ds.save(tmp_path / "l.npz")
     back = load_dataset(tmp_path / "l.npz")
-    assert isinstance(back, LatticeDataset) and len(back) == 2
+    assert isinstance(back, TTCLatticeDataset) and len(back) == 2
     assert back.action_names == ["x", "y"] and np.array_equal(back.extras["episode"], [0, 0])
     mdp = back.mdp()
     assert mdp.batch_size == 2 and mdp.n_states == 3 and mdp.n_actions == 2

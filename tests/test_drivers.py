@@ -163,7 +163,7 @@ def test_loader_refuses_a_dataset_with_other_target_speeds(tmp_path):
     cfg = compose_config(["experiment=highway_drivers", f"data.path={path}", "data.densities=[0.6]"])
     with pytest.raises(
         DatasetError,
-        match=r"highway_old\.npz.*\[20, 25, 30\].*collect_drivers\.py --target-speeds 10 15 20 25 30",
+        match=r"highway_old\.npz.*\[20, 25, 30\].*deep-irl-collect target_speeds=\[10, 15, 20, 25, 30\]",
     ):
         load_data(cfg)
     cfg.data.target_speeds = [20, 25, 30]  # the fix for training on it as it is
@@ -300,7 +300,7 @@ def test_absorbing_collisions_keep_every_path_the_horizon_long():
     and is not terminal; everything else (features, other nodes, the root) is as ``terminal``; and
     so a constant added to the reward changes no root decision, which under ``terminal`` it does
     (a negative reward makes an early collision the best way out)."""
-    from deep_irl.envs.driving import plan_root
+    from deep_irl.envs.policies import plan_root
 
     a, b = dense_lattices("absorbing"), dense_lattices("terminal")
     T = a.horizon
@@ -382,21 +382,22 @@ def test_loader_refuses_a_dataset_with_another_lattice_rule(tmp_path, key, drive
     path = tmp_path / f"highway_{other}.npz"
     ds.save(path)
     cfg = compose_config(["experiment=highway_drivers", f"data.path={path}", "data.densities=[0.6]"])
-    flag = key.replace("_", "-")
-    with pytest.raises(DatasetError, match=rf"highway_{other}\.npz.*{key}={other}.*--{flag} {driver_rule}"):
+    with pytest.raises(
+        DatasetError, match=rf"highway_{other}\.npz.*{key}={other}.*deep-irl-collect {key}={driver_rule}"
+    ):
         load_data(cfg)
     cfg.data[key] = other
     assert len(load_data(cfg)) == len(ds)
 
 
 def test_caution_baseline_plans_with_minus_risk_only():
-    from deep_irl.envs.driving import LatticePlanner
+    from deep_irl.envs.policies import TTCPlanner
     from deep_irl.eval.driving import baseline_policy, caution_reward
 
     f = np.random.default_rng(0).random((6, len(DRIVER_FEATURE_NAMES)))
     np.testing.assert_array_equal(caution_reward(DRIVER_FEATURE_NAMES)(f), -f[:, F["risk"]])
     policy = baseline_policy("caution", style_settings(1.0))
-    assert isinstance(policy, LatticePlanner)
+    assert isinstance(policy, TTCPlanner)
     env = make_env(style_settings(1.0))
     try:
         env.reset(seed=0)

@@ -13,25 +13,23 @@ pytest.importorskip("highway_env")
 from highway_env.envs.common.finite_mdp import compute_ttc_grid, transition_model  # noqa: E402
 from highway_env.vehicle.kinematics import Vehicle  # noqa: E402
 
-from deep_irl.data import LatticeDataset  # noqa: E402
+from deep_irl.data import TTCLatticeDataset  # noqa: E402
 from deep_irl.envs import (  # noqa: E402
     ACTION_NAMES,
     EXPERT_SETTINGS,
     FEATURE_NAMES,
     HighwaySettings,
-    LatticePlanner,
     RandomPolicy,
+    TTCPlanner,
     build_lattice,
-    evaluate,
     expert_policy,
     idle_policy,
     lattices_to_mdp,
     make_env,
-    merge_evaluations,
     plan_root,
-    record_episode,
 )
 from deep_irl.envs.highway import FASTER, IDLE, LANE_LEFT, LANE_RIGHT, SLOWER  # noqa: E402
+from deep_irl.eval.driving import drive_policy, merge_drives, record_episode  # noqa: E402
 from deep_irl.planning import value_iteration  # noqa: E402
 
 F = {name: k for k, name in enumerate(FEATURE_NAMES)}
@@ -256,11 +254,11 @@ def test_reward_fn_planner_equals_expert_for_the_env_reward(fast_env):
             + cfg["high_speed_reward"] * f[:, F["speed"]]
         )
 
-    a, b = LatticePlanner(reward_fn).decide(fast_env), expert_policy().decide(fast_env)
+    a, b = TTCPlanner(reward_fn).decide(fast_env), expert_policy().decide(fast_env)
     assert a.action == b.action
     np.testing.assert_allclose(a.q, b.q, atol=1e-5)
     with pytest.raises(ValueError, match="finite node rewards"):
-        LatticePlanner(lambda f: np.zeros(3))(fast_env)
+        TTCPlanner(lambda f: np.zeros(3))(fast_env)
 
 
 # ---------------------------------------------------------------------- collection and evaluation
@@ -272,7 +270,7 @@ def test_collected_decisions_round_trip(tmp_path):
     assert len(ds) == ds.n_maps == summary["decisions"] == 6
     path = tmp_path / "hw.npz"
     ds.save(path)
-    back = LatticeDataset.load(path)
+    back = TTCLatticeDataset.load(path)
     for key in ("node_features", "next_state", "available", "terminal", "true_reward"):
         np.testing.assert_array_equal(getattr(back, key), getattr(ds, key))
     assert back.feature_names == list(FEATURE_NAMES) and back.action_names == list(ACTION_NAMES)
@@ -300,23 +298,23 @@ def test_evaluate_returns_all_metrics():
         "action_histogram",
     }
     for policy in (expert_policy(), idle_policy, RandomPolicy(0)):
-        out = evaluate(policy, episodes=2, seed=0, max_steps=3)
+        out = drive_policy(policy, episodes=2, seed=0, max_steps=3)
         assert keys <= set(out)
         assert all(1 <= n <= 3 for n in out["episode_lengths"])
         assert sum(out["action_histogram"].values()) == sum(out["episode_lengths"])
         assert 0 <= out["crash_rate"] <= 1 and 0 <= out["right_lane_share"] <= 1
         assert np.isfinite(out["mean_return"]) and out["mean_speed"] > 0
-    assert evaluate(idle_policy, 1, max_steps=2)["action_histogram"]["IDLE"] == 2
+    assert drive_policy(idle_policy, 1, max_steps=2)["action_histogram"]["IDLE"] == 2
 
 
-def test_merge_evaluations_equals_one_evaluation():
+def test_merge_drives_equals_one_drive():
     """Chunks of consecutive seeds merge to what one evaluation of all their episodes returns."""
-    whole = evaluate(RandomPolicy(0), episodes=3, seed=7, max_steps=4)
+    whole = drive_policy(RandomPolicy(0), episodes=3, seed=7, max_steps=4)
     parts = [
-        evaluate(RandomPolicy(0), episodes=2, seed=7, max_steps=4),
-        evaluate(RandomPolicy(0), 1, seed=9, max_steps=4),
+        drive_policy(RandomPolicy(0), episodes=2, seed=7, max_steps=4),
+        drive_policy(RandomPolicy(0), 1, seed=9, max_steps=4),
     ]
-    merged = merge_evaluations(parts)
+    merged = merge_drives(parts)
     assert set(merged) == set(whole)
     for key, value in whole.items():
         if key == "wall_s":
@@ -330,7 +328,7 @@ def test_merge_evaluations_equals_one_evaluation():
         else:
             assert merged[key] == value, key
     with pytest.raises(ValueError, match="not consecutive"):
-        merge_evaluations([parts[1], parts[0]])
+        merge_drives([parts[1], parts[0]])
 
 
 def test_record_episode_frames():

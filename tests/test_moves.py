@@ -16,7 +16,7 @@ from deep_irl.mdp.moves import (
     steps_valid,
     valid_moves,
 )
-from deep_irl.planning.paths import grid_graph
+from deep_irl.planning.search import grid_graph
 from deep_irl.testing import dense_grid, random_grid
 from deep_irl.testing.dense import grid_moves
 

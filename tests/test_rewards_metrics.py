@@ -146,5 +146,5 @@ def test_planned_paths_and_demo_nll():
     ll = demo_log_likelihood(mdp, reward, demos, horizon=6, reach_goal=True)
     assert abs(nll + float(ll[0])) < 1e-6 and nll > 0
     # Out of reach within the horizon: not reached.
-    ((_, reached),) = planned_paths(mdp, reward, demos, horizon_factor=0.4)
+    ((_, reached),) = planned_paths(mdp, reward, demos, search_factor=0.4)
     assert not reached

@@ -6,19 +6,16 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from deep_irl.data.dataset import GridDataset
-from deep_irl.io.ros_map import (
-    RosMapError,
-    cell_to_world,
+from deep_irl.data.grid import GridDataset
+from deep_irl.io.map_features import map_features
+from deep_irl.io.recorded_paths import (
     densify_cells,
     line_cells,
-    load_ros_map,
-    map_features,
     path_to_cells,
     read_path_csv,
     ros_map_dataset,
-    world_to_cell,
 )
+from deep_irl.io.ros_map import RosMapError, cell_to_world, load_ros_map, world_to_cell
 from deep_irl.mdp.grid import MOVES_8
 
 YAML_DEFAULTS = {

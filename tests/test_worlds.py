@@ -10,7 +10,7 @@ import pytest
 import torch
 
 from deep_irl.data import GridDataset
-from deep_irl.data.experts import greedy_policy, rollout, sample_starts, world_mdp
+from deep_irl.data.experts import ExpertWorld, greedy_policy, rollout, sample_starts, world_mdp
 from deep_irl.data.worlds import (
     NavigationCost,
     binaryworld_feature_names,
@@ -31,7 +31,7 @@ from deep_irl.data.worlds.navigation import BUILDING, GRASS, PATH, ROAD, WATER, 
 from deep_irl.mdp import MOVES_8, GridMDP
 from deep_irl.planning import least_cost_path, path_cost, value_iteration
 
-DATA = os.path.join(os.path.dirname(__file__), "..", "deep_irl", "datasets")
+DATA = os.path.join(os.path.dirname(__file__), "..", "data")
 
 
 # ---------------------------------------------------------------------- ObjectWorld
@@ -119,7 +119,7 @@ def test_binaryworld_reward_four_and_five_blue():
 
 # ---------------------------------------------------------------------- experts
 def _objectworld_batch(n: int, size: int, seed: int) -> np.ndarray:
-    ds = make_objectworld(n_maps=n, size=size, demos_per_map=1, demo_length=1, seed=seed)
+    ds = make_objectworld(ExpertWorld(n_maps=n, size=size, demos_per_map=1, demo_length=1, seed=seed))
     return np.stack(ds.true_reward)
 
 
@@ -182,7 +182,7 @@ def test_rollout_stops_at_terminal():
 
 def test_world_datasets_demonstrations():
     for make in (make_objectworld, make_binaryworld):
-        ds = make(n_maps=3, size=10, demos_per_map=7, demo_length=8, seed=2)
+        ds = make(ExpertWorld(n_maps=3, size=10, demos_per_map=7, demo_length=8, seed=2))
         assert ds.n_maps == 3 and len(ds) == 21 and np.array_equal(ds.traj_map, np.repeat(np.arange(3), 7))
         assert all(len(t) == 8 and len(a) == 8 for t, a in zip(ds.trajectories, ds.actions, strict=True))
         assert (ds.connectivity, ds.invalid, ds.slip) == (4, "stay", 0.3)
@@ -286,7 +286,7 @@ def test_navigation_experts_are_optimal():
     assert set(a.map_group.tolist()).isdisjoint(b.map_group.tolist())  # a terrain stays on one side
     # finite-horizon hard value iteration with the goal terminal, gamma 1: V_0(s) = -least cost
     mdp = ds.mdp()
-    reward = ds.reward_tensor().double()
+    reward = ds.true_reward_tensor().double()
     values = value_iteration(mdp, reward, horizon=16 * 16, gamma=1.0).values[0]
     for j, (path, acts) in enumerate(zip(ds.trajectories, ds.actions, strict=True)):
         m = int(ds.traj_map[j])
@@ -307,8 +307,8 @@ def test_navigation_experts_are_optimal():
 @pytest.mark.parametrize(
     "make, kwargs",
     [
-        (make_objectworld, dict(n_maps=2, size=8, demos_per_map=4, demo_length=5)),
-        (make_binaryworld, dict(n_maps=2, size=8, demos_per_map=4, demo_length=5)),
+        (lambda seed: make_objectworld(ExpertWorld(2, 8, 4, 5, seed)), {}),
+        (lambda seed: make_binaryworld(ExpertWorld(2, 8, 4, 5, seed)), {}),
         (make_navigation, dict(n_terrains=2, size=16, goals_per_terrain=2)),
     ],
 )

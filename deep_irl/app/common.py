@@ -1,9 +1,15 @@
-"""What every deep-irl command shares: the path rule, the device, the data splits, one
-``problem_from_cfg``, and loading a trained model back from its checkpoint.
+"""What every deep-irl command shares: the path rule, the device, the run's dataset and planner
+from its config, and loading a trained model back from its checkpoint.
 
 The path rule (docs/training.md): a path a user types is relative to the current directory
-(Hydra's ``to_absolute_path``); ``pkg://REL`` names a file shipped inside the installed package
-(``pkg://datasets/navigation.npz`` is ``<site-packages>/deep_irl/datasets/navigation.npz``).
+(Hydra's ``to_absolute_path``); ``pkg://REL`` names a file shipped with deep-irl
+(``pkg://datasets/navigation.npz`` is ``<site-packages>/deep_irl/datasets/navigation.npz`` in an
+installed wheel, ``data/navigation.npz`` of the repository in a checkout or editable install).
+
+Where the shipped files are: the repository keeps its configs in ``conf/`` and its datasets in
+``data/`` (the source of truth); the wheel carries them inside the package as ``deep_irl/conf``
+and ``deep_irl/datasets`` (pyproject.toml maps them). :data:`CONF_DIR` and :data:`DATA_DIR` are
+whichever exists.
 """
 
 from __future__ import annotations
@@ -14,19 +20,32 @@ from importlib import resources
 from pathlib import Path
 
 import hydra
-import numpy as np
 import torch
 from omegaconf import DictConfig, OmegaConf
 
-from deep_irl.data import DatasetError, GridDataset, LatticeDataset, Problem, load_dataset
-from deep_irl.data.augment import augment
+from deep_irl.app.config import ConfigError
+from deep_irl.data import Dataset, Problem
+from deep_irl.data.rules import read_dataset, split_dataset
+from deep_irl.errors import SettingError
+from deep_irl.planning import PlannerSpec
 from deep_irl.rewards import RewardNet
 from deep_irl.training.checkpoint import CheckpointError, load_checkpoint, read_metadata
 
 log = logging.getLogger("deep_irl")
 
 PACKAGE_DIR = Path(str(resources.files("deep_irl")))
-CONF_DIR = str(PACKAGE_DIR / "conf")
+
+
+def _shipped(in_wheel: str, in_repo: str) -> Path:
+    """A folder shipped with deep-irl: inside the installed package, else the checkout's own."""
+    inside = PACKAGE_DIR / in_wheel
+    return inside if inside.is_dir() else PACKAGE_DIR.parent / in_repo
+
+
+CONF_DIR = str(_shipped("conf", "conf"))
+DATA_DIR = _shipped("datasets", "data")
+#: ``pkg://`` folder names -> where they are (the names the wheel uses)
+SHIPPED = {"conf": Path(CONF_DIR), "datasets": DATA_DIR}
 PKG_PREFIX = "pkg://"
 
 
@@ -37,11 +56,10 @@ def resolve_path(p: str | os.PathLike) -> Path:
     s = os.fspath(p)
     if s.startswith(PKG_PREFIX):
         rel = s[len(PKG_PREFIX) :].lstrip("/")
-        target = PACKAGE_DIR / rel
+        head, _, tail = rel.partition("/")
+        target = SHIPPED[head] / tail if head in SHIPPED else PACKAGE_DIR / rel
         if not target.exists():
-            shipped = sorted(
-                f"{PKG_PREFIX}datasets/{f.name}" for f in (PACKAGE_DIR / "datasets").glob("*.npz")
-            )
+            shipped = sorted(f"{PKG_PREFIX}datasets/{f.name}" for f in DATA_DIR.glob("*.npz"))
             raise FileNotFoundError(f"{s}: no such file shipped with deep-irl; shipped datasets: {shipped}")
         return target
     q = Path(os.path.expanduser(s))
@@ -75,178 +93,55 @@ def resolve_device(name: str) -> torch.device:
         return torch.device("cuda" if torch.cuda.is_available() else "cpu")
     dev = torch.device(name)
     if dev.type == "cuda" and not torch.cuda.is_available():
-        raise RuntimeError(f"device={name} but no CUDA device is available; use cpu or auto")
+        raise ConfigError(f"device={name} but no CUDA device is available; use cpu or auto")
     return dev
 
 
-def load_data(cfg: DictConfig) -> GridDataset | LatticeDataset:
-    """The run's dataset file (``data.path``), with ``data.incomplete`` applied (size limit
-    ``data.max_array_gb``)."""
-    gb = cfg.data.get("max_array_gb")
-    ds = load_dataset(resolve_path(cfg.data.path), None if gb is None else int(float(gb) * 2**30))
-    speeds = cfg.data.get("target_speeds")
-    if speeds is not None:
-        check_target_speeds(ds, [float(v) for v in speeds])
-    check_lattice_rules(ds, cfg.data)
-    densities = cfg.data.get("densities")
-    if densities is not None:
-        ds = select_densities(ds, [float(d) for d in densities])
-    return apply_incomplete(ds, str(cfg.data.get("incomplete") or "truncate"))
-
-
-def check_target_speeds(ds, speeds: list[float]) -> None:
-    """Refuse a driving dataset whose ego target speeds (the lattice's speed layers:
-    ``meta.target_speeds``, else its ``meta.env_config``'s, else highway-env's 20/25/30) differ
-    from ``data.target_speeds``: its features would mean other speeds than the ones driven."""
-    from deep_irl.envs.demos import target_speeds_of
-
-    meta = getattr(ds, "meta", None) or {}
-    have = meta.get("target_speeds")
-    have = list(target_speeds_of(meta.get("env_config") or {})) if have is None else [float(v) for v in have]
-    if len(have) != len(speeds) or not np.allclose(have, speeds):
-        fmt = lambda v: "[" + ", ".join(f"{x:g}" for x in v) + "]"  # noqa: E731
-        raise DatasetError(
-            f"{ds.source}: collected with the ego target speeds {fmt(have)} m/s (meta.target_speeds), "
-            f"but data.target_speeds={fmt(speeds)}. Recollect it with `python scripts/collect_drivers.py "
-            f"--target-speeds {' '.join(f'{x:g}' for x in speeds)}` (docs/highway.md), or train on it as it "
-            f"is with data.target_speeds={fmt(have)}."
-        )
-
-
-LATTICE_RULES: dict[str, str] = {"collisions": "terminal", "lane_changes": "any"}
-"""The lattice rules a driving dataset records in ``meta`` (deep_irl.envs.highway
-COLLISION_RULES / LANE_CHANGE_RULES), each with the value of files that predate it."""
-
-
-def check_lattice_rules(ds, data_cfg) -> None:
-    """Refuse a driving dataset whose lattices were built under another rule than ``data.<rule>``
-    (``data.collisions``, ``data.lane_changes``; unset: not checked): its transitions would not
-    be the ones planned on when driving."""
-    meta = getattr(ds, "meta", None) or {}
-    for key, before in LATTICE_RULES.items():
-        want = data_cfg.get(key)
-        if want is None:
-            continue
-        have = str(meta.get(key) or before)
-        if have != str(want):
-            flag = key.replace("_", "-")
-            raise DatasetError(
-                f"{ds.source}: its lattices were built with {key}={have} (meta.{key}), but "
-                f"data.{key}={want}. Recollect it with `python scripts/collect_drivers.py --{flag} {want}` "
-                f"(docs/highway.md), or train on it as it is with data.{key}={have}."
-            )
-
-
-def select_densities(ds, densities: list[float]):
-    """The lattices of a driving dataset collected at the given ``vehicles_density`` values
-    (``extras.density``; data.densities)."""
-    if not isinstance(ds, LatticeDataset) or "density" not in ds.extras:
-        raise DatasetError(
-            f"{ds.source}: data.densities={densities} needs a lattice dataset with extras.density "
-            "(scripts/collect_drivers.py writes it); set data.densities=null for this file."
-        )
-    dens = np.asarray(ds.extras["density"], dtype=np.float64)
-    keep = np.flatnonzero(np.any(np.isclose(dens[:, None], np.asarray(densities)[None], atol=1e-4), axis=1))
-    if len(keep) == 0:
-        have = sorted({round(float(d), 4) for d in dens})
-        raise DatasetError(
-            f"{ds.source}: no decisions at data.densities={densities}; the file holds densities {have}."
-        )
-    return ds.subset(keep)
-
-
-def apply_incomplete(ds, policy: str):
-    """Demonstrations that stop before their map's goal: counted and logged, then kept as
-    truncated paths (``truncate``), left out (``drop``) or refused (``error``)."""
-    if not isinstance(ds, GridDataset):
-        return ds
-    cut = ds.incomplete()
-    n = int(cut.sum())
-    if n == 0:
-        return ds
-    j = int(np.flatnonzero(cut)[0])
-    first = f"first: trajectory {j} on map {int(ds.traj_map[j])} ends at {tuple(int(x) for x in ds.trajectories[j][-1])}"
-    if policy == "error":
-        raise DatasetError(
-            f"{ds.source}: {n} of {len(ds)} demonstrations stop before their map's goal ({first}); "
-            "data.incomplete=error refuses them. Use data.incomplete=truncate (their likelihood up to where "
-            "they stop) or data.incomplete=drop (leave them out)."
-        )
-    if policy == "drop":
-        if n == len(ds):
-            raise DatasetError(
-                f"{ds.source}: every demonstration stops before its goal; data.incomplete=drop leaves none."
-            )
-        log.warning(
-            "%s: %d of %d demonstrations stop before their goal (%s): dropped (data.incomplete=drop)",
-            ds.source,
-            n,
-            len(ds),
-            first,
-        )
-        return ds.keep_trajectories(~cut)
-    log.warning(
-        "%s: %d of %d demonstrations stop before their goal (%s): used up to where they stop "
-        "(data.incomplete=truncate)",
-        ds.source,
-        n,
-        len(ds),
-        first,
+def load_data(cfg: DictConfig) -> Dataset:
+    """The run's dataset file (``data.path``) with the run's dataset rules applied
+    (:func:`deep_irl.data.rules.read_dataset`: ``data.max_array_gb``, ``data.target_speeds``,
+    ``data.collisions``, ``data.lane_changes``, ``data.densities``, ``data.incomplete``)."""
+    d = cfg.data
+    speeds, densities = d.get("target_speeds"), d.get("densities")
+    return read_dataset(
+        resolve_path(d.path),
+        max_array_gb=d.get("max_array_gb"),
+        target_speeds=None if speeds is None else list(speeds),
+        collisions=d.get("collisions"),
+        lane_changes=d.get("lane_changes"),
+        densities=None if densities is None else list(densities),
+        incomplete=str(d.get("incomplete") or "truncate"),
     )
-    return ds
 
 
-def load_splits(cfg: DictConfig) -> tuple[GridDataset | LatticeDataset, ...]:
-    """The dataset's train / val / test parts (split by map or map group), optionally reduced."""
-    ds = load_data(cfg)
-    max_maps = cfg.data.get("max_maps")
-    if max_maps:
-        ds = ds.subset(range(min(int(max_maps), ds.n_maps)))
-    parts = ds.split(list(cfg.data.split), seed=int(cfg.data.split_seed))
-    train = parts[0]
-    per_map = cfg.data.get("demos_per_map")
-    if per_map:
-        train = limit_demos(train, int(per_map), seed=int(cfg.data.split_seed))
-    group = cfg.data.get("augment") or "none"
-    if group != "none":
-        if not isinstance(train, GridDataset):
-            raise ValueError(
-                f"data.augment={group}: symmetry augmentation applies to grid maps, not lattices"
-            )
-        train = augment(train, group)  # the training maps only: held-out maps stay as recorded
-    return (train, *parts[1:])
-
-
-def limit_demos(ds, per_map: int, seed: int):
-    """Keep the first ``per_map`` demonstrations of each map (in a seeded random order)."""
-    order = np.random.default_rng(seed).permutation(len(ds))
-    count: dict[int, int] = {}
-    keep = []
-    for j in order:
-        m = int(ds.traj_map[j])
-        if count.get(m, 0) < per_map:
-            count[m] = count.get(m, 0) + 1
-            keep.append(int(j))
-    keep.sort()
-    ds.trajectories = [ds.trajectories[j] for j in keep]
-    ds.traj_map = ds.traj_map[keep]
-    if ds.actions is not None:
-        ds.actions = [ds.actions[j] for j in keep]
-    return ds
-
-
-def problem_from_cfg(ds: GridDataset | LatticeDataset, cfg: DictConfig, device: torch.device) -> Problem:
-    """A dataset split as planner tensors, with the run's planner semantics."""
-    p = cfg.planner
-    return Problem(
-        ds,
-        horizon=p.horizon,
-        gamma=p.gamma,
-        device=device,
-        horizon_factor=float(p.get("horizon_factor", 1.0)),
-        reach_goal=bool(p.get("reach_goal", False)),
-        align=str(p.get("align", "end")),
+def load_splits(cfg: DictConfig) -> tuple[Dataset, ...]:
+    """The dataset's train / val / test parts (:func:`deep_irl.data.rules.split_dataset`)."""
+    d = cfg.data
+    return split_dataset(
+        load_data(cfg),
+        list(d.split),
+        int(d.split_seed),
+        max_maps=d.get("max_maps"),
+        demos_per_map=d.get("demos_per_map"),
+        augment=str(d.get("augment") or "none"),
     )
+
+
+def planner_spec(node: DictConfig, command: str = "deep-irl-train") -> PlannerSpec:
+    """The run's :class:`~deep_irl.planning.PlannerSpec` from its ``planner`` group (the class its
+    ``_target_`` names; configs recorded before the group had one build a PlannerSpec). A refused
+    value raises :class:`ConfigError` naming the ``planner.*`` key."""
+    values = OmegaConf.to_container(node, resolve=True)
+    target = values.pop("_target_", None) or "deep_irl.planning.PlannerSpec"
+    try:
+        return hydra.utils.get_class(target)(**values)
+    except SettingError as e:
+        raise ConfigError(f"{command}: {e.describe('planner.' + e.setting)}") from None
+
+
+def problem_from_cfg(ds: Dataset, planner: PlannerSpec, device: torch.device) -> Problem:
+    """A dataset split as planner tensors, with the run's planner."""
+    return Problem(ds, planner, device)
 
 
 def world_gamma(cfg: DictConfig, dataset) -> float | None:
@@ -255,10 +150,6 @@ def world_gamma(cfg: DictConfig, dataset) -> float | None:
     if g is None:
         g = dataset.meta.get("gamma")
     return None if g is None else float(g)
-
-
-def planner_kwargs(cfg: DictConfig) -> dict:
-    return {"method": cfg.planner.method, "compile": bool(cfg.planner.compile)}
 
 
 # ---------------------------------------------------------------------- trained models

@@ -2,8 +2,10 @@
 
 Hydra already refuses unknown keys (the configs are in struct mode); this module checks the
 values: ``trainer.steps=abc``, ``optim.lr=fast``, ``trainer.device=gpu``, ``data.split=[1.0]``
-fail at once with a :class:`ConfigError` naming the key, the value and what is allowed.
-The rules are a table (``TRAIN_RULES``): one line per key, read by :func:`check_config`.
+fail at once with a :class:`ConfigError` naming the key, the value (on one line) and what is
+allowed. The rules are a table (``TRAIN_RULES``): one line per key, read by :func:`check_config`.
+The planner group is checked where it is made, by :class:`~deep_irl.planning.PlannerSpec`
+(:func:`deep_irl.app.common.planner_spec`).
 """
 
 from __future__ import annotations
@@ -16,6 +18,7 @@ from pathlib import Path
 from omegaconf import DictConfig, ListConfig, OmegaConf
 
 from deep_irl.envs.drivers import STYLES
+from deep_irl.errors import SettingError
 
 
 class ConfigError(ValueError):
@@ -88,12 +91,6 @@ def device(v) -> str | None:
     return "cpu, cuda, cuda:N or auto"
 
 
-def horizon(v) -> str | None:
-    if v is None or v == "demos" or (_is_int(v) and v >= 1):
-        return None
-    return "demos (the longest demonstration of each batch), an integer >= 1, or null (discounted)"
-
-
 def split(v) -> str | None:
     allowed = "[train, val] or [train, val, test] fractions >= 0 that sum to 1, e.g. [0.6, 0.2, 0.2]"
     if not isinstance(v, (list, tuple, ListConfig)) or len(v) not in (2, 3):
@@ -160,13 +157,6 @@ TRAIN_RULES: dict[str, Rule] = {
     "model.penalty_gain": number(0.0, lo_open=True),
     "optim.lr": number(0.0, lo_open=True),
     "optim.weight_decay": number(0.0),
-    "planner.horizon": horizon,
-    "planner.gamma": number(0.0, 1.0, lo_open=True, nullable=True),
-    "planner.method": one_of("auto", "log", "partition"),
-    "planner.compile": boolean,
-    "planner.horizon_factor": number(1.0),
-    "planner.reach_goal": boolean,
-    "planner.align": one_of("end", "start"),
     "trainer.algorithm": one_of("maxent", "apprenticeship"),
     "trainer.steps": integer(1),
     "trainer.batch_maps": integer(1),
@@ -190,7 +180,7 @@ TRAIN_RULES: dict[str, Rule] = {
     "trainer.reward_l2": number(0.0),
     "trainer.device": device,
     "trainer.threads": integer(1, nullable=True),
-    "trainer.apprenticeship.planner": one_of("soft", "hard"),
+    "trainer.apprenticeship.policy": one_of("soft", "hard"),
     "trainer.apprenticeship.iterations": integer(1),
     "trainer.apprenticeship.tol": number(0.0, lo_open=True),
     "trainer.apprenticeship.reward_norm": number(0.0, lo_open=True),
@@ -225,10 +215,7 @@ def check_config(cfg: DictConfig, rules: dict[str, Rule], command: str = "deep-i
         )
         allowed = rule(value)
         if allowed is not None:
-            shown = (
-                OmegaConf.to_yaml(node).strip() if isinstance(node, (DictConfig, ListConfig)) else repr(value)
-            )
-            raise ConfigError(f"{command}: {key}={shown} is not allowed: expected {allowed}")
+            raise ConfigError(f"{command}: {SettingError(key, value, allowed)}")
 
 
 _MISSING = object()

@@ -4,7 +4,7 @@
     deep-irl-costmap export=<run>/export features=site.yaml out=costmaps/site   # a ROS map_server map
 
 Writes ``<out>.npy`` (exact) and a Nav2 map_server pair ``<out>.pgm`` + ``<out>.yaml``
-(docs/ros_maps.md), with the reward-to-cost scaling in the YAML comments, and prints the paths.
+(docs/nav2.md), with the reward-to-cost scaling in the YAML comments, and prints the paths.
 ``out`` defaults to ``costmaps/<features>[_map<i>]`` next to the export folder (inside the run).
 Features of a ROS map are extracted with the settings the model was trained with (the model
 card's ``feature_extraction``), unless given here.
@@ -13,19 +13,20 @@ card's ``feature_extraction``), unless given here.
 from __future__ import annotations
 
 import logging
-import sys
 from pathlib import Path
 
 import hydra
 import numpy as np
 from omegaconf import DictConfig
 
+from deep_irl.app.commands import run_command
 from deep_irl.app.common import CONF_DIR, display_path, resolve_path
 from deep_irl.app.config import ConfigError
-from deep_irl.data import DatasetError, GridDataset, load_dataset
+from deep_irl.data import GridDataset, load_dataset
 from deep_irl.export.costmap import save_costmap
-from deep_irl.export.loader import FeatureMismatchError, ModelOutputError, RewardModel, load_reward_model
-from deep_irl.io.ros_map import load_ros_map, map_features
+from deep_irl.export.loader import RewardModel, load_reward_model
+from deep_irl.io.map_features import map_features
+from deep_irl.io.ros_map import load_ros_map
 
 log = logging.getLogger("deep_irl.costmap")
 EXTRACTION_ARGS = ("unknown_passable", "lethal_threshold", "distance_clip", "occupancy_channel")
@@ -126,11 +127,7 @@ def run_costmap(cfg: DictConfig) -> dict:
 
 @hydra.main(version_base="1.3", config_path=CONF_DIR, config_name="costmap")
 def _hydra_main(cfg: DictConfig) -> None:
-    try:
-        run_costmap(cfg)
-    except (ConfigError, DatasetError, FeatureMismatchError, ModelOutputError, FileNotFoundError) as e:
-        log.error("%s", e)
-        sys.exit(2)
+    run_command(run_costmap, cfg, log)
 
 
 def main() -> None:

@@ -4,7 +4,7 @@
     deep-irl-eval ckpt=<run>/checkpoints/last.safetensors split=val
     deep-irl-eval ckpt=<run> data_path=other.npz split=all        # another dataset, all maps
 
-Prints the metrics and writes them to ``<run dir>/eval_<split>.json`` (or ``out``). Lattice
+Prints the metrics and writes them to ``<run dir>/eval_<split>.json`` (or ``out``). TTC-lattice
 (highway) runs are also driven closed loop in highway-env, with progress lines.
 """
 
@@ -12,21 +12,20 @@ from __future__ import annotations
 
 import json
 import logging
-import sys
 from pathlib import Path
 
 import hydra
 from omegaconf import DictConfig
 
+from deep_irl.app.commands import run_command
 from deep_irl.app.common import (
     CONF_DIR,
-    LATTICE_RULES,
     checkpoint_path,
     display_path,
     load_data,
     load_splits,
     load_trained,
-    planner_kwargs,
+    planner_spec,
     problem_from_cfg,
     resolve_device,
     resolve_path,
@@ -35,10 +34,10 @@ from deep_irl.app.common import (
     world_gamma,
 )
 from deep_irl.app.config import EVAL_RULES, ConfigError, check_config
-from deep_irl.data import DatasetError, LatticeDataset
-from deep_irl.eval.evaluate import evaluate
+from deep_irl.data import TTCLatticeDataset
+from deep_irl.data.rules import LATTICE_RULES
+from deep_irl.eval.split_metrics import evaluate_split
 from deep_irl.files import atomic_write
-from deep_irl.training.checkpoint import CheckpointError
 from deep_irl.training.tb import Logger
 
 log = logging.getLogger("deep_irl.eval")
@@ -59,24 +58,23 @@ def run_eval(cfg: DictConfig) -> dict:
         if cfg.split not in parts:
             raise ConfigError(f"deep-irl-eval: split={cfg.split} does not exist in this run's data.split")
         ds = parts[cfg.split]
-    problem = problem_from_cfg(ds, run_cfg, device)
+    problem = problem_from_cfg(ds, planner_spec(run_cfg.planner, "deep-irl-eval"), device)
     model, _ = load_trained(
         path,
         problem.n_channels,
         device,
         feature_names=problem.feature_names,
-        **getattr(ds, "model_kwargs", {}),
+        **ds.model_kwargs,
     )
-    metrics = evaluate(
+    metrics = evaluate_split(
         model,
         problem,
         batch_size=int(cfg.batch_maps),
         world_gamma=world_gamma(run_cfg, ds),
-        planner_kwargs=planner_kwargs(run_cfg),
         success_tolerance=float(run_cfg.trainer.get("success_tolerance", 0.1)),
     )
     run_dir = run_dir_of_checkpoint(path)
-    if isinstance(ds, LatticeDataset) and int(cfg.driving.episodes) > 0:
+    if isinstance(ds, TTCLatticeDataset) and int(cfg.driving.episodes) > 0:
         metrics.update(drive(model, ds, cfg, run_dir))
     metrics["checkpoint"] = str(path)
     metrics["split"] = cfg.split
@@ -89,7 +87,7 @@ def run_eval(cfg: DictConfig) -> dict:
     return metrics
 
 
-def driving_settings(d: DictConfig, ds: LatticeDataset):
+def driving_settings(d: DictConfig, ds: TTCLatticeDataset):
     """(HighwaySettings, expert style) for closed-loop driving: the dataset's env id and config
     (meta.env_id / env_config), overridden by driving.env_id / density / simulation_frequency; the
     traffic features on when the dataset has them; the lattice rules the dataset was collected
@@ -115,7 +113,7 @@ def driving_settings(d: DictConfig, ds: LatticeDataset):
     return settings, str(d.get("style") or meta.get("style") or "vi")
 
 
-def drive(model, ds: LatticeDataset, cfg: DictConfig, run_dir: Path) -> dict:
+def drive(model, ds: TTCLatticeDataset, cfg: DictConfig, run_dir: Path) -> dict:
     """Closed-loop driving against the baselines, a recorded episode and reward-per-feature plots,
     logged to the run's TensorBoard; returns flat metrics (driving/<policy>/<metric>)."""
     from deep_irl.envs.demos import EVAL_SEEDS_START
@@ -157,11 +155,7 @@ def drive(model, ds: LatticeDataset, cfg: DictConfig, run_dir: Path) -> dict:
 
 @hydra.main(version_base="1.3", config_path=CONF_DIR, config_name="eval")
 def _hydra_main(cfg: DictConfig) -> None:
-    try:
-        run_eval(cfg)
-    except (ConfigError, DatasetError, CheckpointError, FileNotFoundError) as e:
-        log.error("%s", e)
-        sys.exit(2)
+    run_command(run_eval, cfg, log)
 
 
 def main() -> None:

@@ -13,12 +13,12 @@ from __future__ import annotations
 import json
 import logging
 import subprocess
-import sys
 from pathlib import Path
 
 import hydra
 from omegaconf import DictConfig, OmegaConf
 
+from deep_irl.app.commands import run_command
 from deep_irl.app.common import (
     CONF_DIR,
     PACKAGE_DIR,
@@ -29,10 +29,10 @@ from deep_irl.app.common import (
     run_dir_of_checkpoint,
 )
 from deep_irl.app.config import ConfigError
-from deep_irl.data import DatasetError, load_dataset
-from deep_irl.export.onnx_model import ExportError, export_model, sha256
+from deep_irl.data import PoseLatticeDataset, load_dataset
+from deep_irl.export.onnx_model import export_model, sha256
 from deep_irl.mdp.primitives import FEATURE_NAMES
-from deep_irl.training.checkpoint import CheckpointError, read_metadata
+from deep_irl.training.checkpoint import read_metadata
 
 log = logging.getLogger("deep_irl.export")
 
@@ -79,11 +79,9 @@ def export_run(ckpt: str | Path, out: str | Path | None = None, opset: int | Non
     out = resolve_path(out) if out else run_dir / "export"
     data_path = resolve_path(run_cfg.data.path)
     ds = load_dataset(data_path)
-    model, _ = load_trained(
-        ckpt, len(ds.feature_names), feature_names=ds.feature_names, **getattr(ds, "model_kwargs", {})
-    )
+    model, _ = load_trained(ckpt, len(ds.feature_names), feature_names=ds.feature_names, **ds.model_kwargs)
     card_extra = None
-    if getattr(ds, "kind", None) == "lattice_paths":
+    if isinstance(ds, PoseLatticeDataset):
         # A lattice reward exports its cell cost as today (reward.onnx, cost maps); the primitives it
         # is swept along, their learned penalties and the primitive file's hash go into the card.
         card_extra, model, ds = lattice_card(model, ds, resolve_path(out) if out else run_dir / "export")
@@ -165,11 +163,7 @@ def lattice_card(model, ds, out: Path) -> tuple[dict, object, object]:
 
 @hydra.main(version_base="1.3", config_path=CONF_DIR, config_name="export")
 def _hydra_main(cfg: DictConfig) -> None:
-    try:
-        run_export(cfg)
-    except (ConfigError, DatasetError, CheckpointError, ExportError, FileNotFoundError) as e:
-        log.error("%s", e)
-        sys.exit(2)
+    run_command(run_export, cfg, log)
 
 
 def main() -> None:

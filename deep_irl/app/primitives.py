@@ -11,11 +11,11 @@ turning radius between lattice headings, optional reverse copies) reads back wit
 from __future__ import annotations
 
 import logging
-import sys
 
 import hydra
 from omegaconf import DictConfig
 
+from deep_irl.app.commands import run_command
 from deep_irl.app.common import CONF_DIR, display_path, resolve_path
 from deep_irl.mdp.primitives import generate_primitives, read_primitives
 
@@ -48,11 +48,7 @@ def run_primitives(cfg: DictConfig) -> dict:
 
 @hydra.main(version_base="1.3", config_path=CONF_DIR, config_name="primitives")
 def _hydra_main(cfg: DictConfig) -> None:
-    try:
-        run_primitives(cfg)
-    except ValueError as e:
-        log.error("%s", e)
-        sys.exit(2)
+    run_command(run_primitives, cfg, log)
 
 
 def main() -> None:

@@ -1,6 +1,6 @@
 """A summary of every multirun: one table of each job's overrides and held-out metrics.
 
-``SweepSummary`` is a Hydra callback (registered in ``deep_irl/conf/hydra/default.yaml``): when a multirun
+``SweepSummary`` is a Hydra callback (registered in ``conf/hydra/default.yaml``): when a multirun
 ends (``-m``, any launcher: basic, joblib, submitit local / Slurm; any sweeper: basic, Optuna) it
 reads every job directory under ``hydra.sweep.dir`` and writes there
 

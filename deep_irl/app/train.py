@@ -37,33 +37,31 @@ import torch
 from omegaconf import DictConfig, OmegaConf, open_dict
 
 from deep_irl.app import rundir
+from deep_irl.app.commands import EXIT_BAD_INPUT, USER_ERRORS, run_command, user_message
 from deep_irl.app.common import (
     CONF_DIR,
     canonical_path,
     display_path,
     instantiate_model,
     load_splits,
-    planner_kwargs,
+    planner_spec,
     problem_from_cfg,
     resolve_device,
     world_gamma,
 )
 from deep_irl.app.config import TRAIN_RULES, ConfigError, check_config, check_data_choice
-from deep_irl.data import DatasetError, Problem
+from deep_irl.data import Problem
 from deep_irl.data.augment import GROUPS
-from deep_irl.eval.evaluate import evaluate
+from deep_irl.eval.split_metrics import evaluate_split
 from deep_irl.files import atomic_write
 from deep_irl.rewards import RewardNet
 from deep_irl.training import distributed
 from deep_irl.training.apprenticeship import apprenticeship_learning
-from deep_irl.training.checkpoint import CheckpointError, load_checkpoint, read_metadata, save_checkpoint
+from deep_irl.training.checkpoint import load_checkpoint, read_metadata, save_checkpoint
 from deep_irl.training.loop import FitSettings, TrainingDiverged, fit_maxent
 from deep_irl.training.tb import Logger
 
 log = logging.getLogger("deep_irl.train")
-
-EXIT_BAD_INPUT = 2  # a config value, the data, a checkpoint or the run directory: the message says which
-EXIT_DIVERGED = 3  # NaN/inf loss, gradient or weights: the checkpoints on disk are the last finite ones
 
 
 @dataclass
@@ -79,7 +77,7 @@ class TrainResult:
 
 def build_model(cfg: DictConfig, problem: Problem) -> RewardNet:
     """The configured reward network, its feature normalisation fitted on ``problem``'s maps."""
-    model = instantiate_model(cfg.model, problem.n_channels, getattr(problem.dataset, "model_kwargs", {}))
+    model = instantiate_model(cfg.model, problem.n_channels, problem.dataset.model_kwargs)
     model.fit_normalization(problem.features, problem.mdp.state_mask)
     return model
 
@@ -98,7 +96,6 @@ def fit_settings(cfg: DictConfig) -> FitSettings:
         image_every=int(t.image_every),
         image_maps=int(t.image_maps),
         checkpoint_every=int(t.checkpoint_every),
-        planner=planner_kwargs(cfg),
         lr=float(cfg.optim.lr),
         lr_schedule=str(t.get("lr_schedule", "constant")),
         lr_min_factor=float(t.get("lr_min_factor", 0.1)),
@@ -122,6 +119,7 @@ def run(cfg: DictConfig, run_dir: str | Path, overrides: Sequence[str] = ()) -> 
     :class:`~deep_irl.training.loop.TrainingDiverged` (checkpoints on disk stay the last finite ones).
     """
     check_config(cfg, TRAIN_RULES)
+    planner = planner_spec(cfg.planner)
     with open_dict(cfg):
         cfg.data.path = canonical_path(cfg.data.path)
     job = distributed.from_env()
@@ -130,16 +128,16 @@ def run(cfg: DictConfig, run_dir: str | Path, overrides: Sequence[str] = ()) -> 
     if job.is_main:
         lock.acquire()  # one process per run directory (data-parallel: rank 0 holds it for the job)
     try:
-        return _run_locked(cfg, run_dir, overrides, job)
+        return _run_locked(cfg, planner, run_dir, overrides, job)
     finally:
         lock.release()
 
 
-def _run_locked(cfg: DictConfig, run_dir: Path, overrides: Sequence[str], job) -> TrainResult:
+def _run_locked(cfg: DictConfig, planner, run_dir: Path, overrides: Sequence[str], job) -> TrainResult:
     ckpt_dir = run_dir / "checkpoints"
     last_ckpt = ckpt_dir / "last.safetensors"
     best_ckpt = ckpt_dir / "best.safetensors"
-    if cfg.trainer.algorithm == "apprenticeship" and cfg.planner.get("align", "end") == "start":
+    if cfg.trainer.algorithm == "apprenticeship" and planner.align == "start":
         # Measured: with prefixes the baseline stopped at its first iteration with a zero reward.
         raise ConfigError(
             "trainer.algorithm=apprenticeship matches the feature counts of whole trajectories, but "
@@ -170,7 +168,7 @@ def _run_locked(cfg: DictConfig, run_dir: Path, overrides: Sequence[str], job) -
     job, device = distributed.setup(resolve_device(cfg.trainer.device))
     splits = dict(zip(("train", "val", "test"), load_splits(cfg), strict=False))
     problems = {
-        name: problem_from_cfg(ds, cfg, device)
+        name: problem_from_cfg(ds, planner, device)
         for name, ds in splits.items()
         if ds.n_maps > 0 and len(ds) > 0
     }
@@ -179,7 +177,6 @@ def _run_locked(cfg: DictConfig, run_dir: Path, overrides: Sequence[str], job) -
     train_p = problems["train"]
     model = build_model(cfg, train_p).to(device)
     wg = world_gamma(cfg, splits["train"])
-    kw = planner_kwargs(cfg)
     logger = Logger(str(run_dir / "tb") if cfg.logger.enabled and job.is_main else None)
     tcfg = cfg.trainer
     # Recorded maps and demonstrations: augmented copies (data.augment) are counted apart.
@@ -202,13 +199,12 @@ def _run_locked(cfg: DictConfig, run_dir: Path, overrides: Sequence[str], job) -
     )
 
     def evaluate_on(net, problem: Problem, paths: bool = True) -> dict:
-        return evaluate(
+        return evaluate_split(
             net,
             problem,
             batch_size=int(tcfg.eval_batch_maps),
             world_gamma=wg,
             paths=paths,
-            planner_kwargs=kw,
             success_tolerance=float(tcfg.success_tolerance),
         )
 
@@ -221,11 +217,10 @@ def _run_locked(cfg: DictConfig, run_dir: Path, overrides: Sequence[str], job) -
         history = apprenticeship_learning(
             model,
             train_p,
-            planner=tcfg.apprenticeship.planner,
+            policy=tcfg.apprenticeship.policy,
             iterations=int(tcfg.apprenticeship.iterations),
             tol=float(tcfg.apprenticeship.tol),
             reward_norm=float(tcfg.apprenticeship.reward_norm),
-            plan_kwargs=kw,
             log=logger.scalars,
         )
         step = len(history)
@@ -439,21 +434,19 @@ def _hydra_main(cfg: DictConfig) -> float | None:
 
     hc = HydraConfig.get()
     overrides = list(hc.overrides.task)
-    try:
+
+    def start(cfg: DictConfig) -> TrainResult:
         check_data_choice(overrides, dict(hc.runtime.choices), CONF_DIR)
-        job = distributed.from_env()
-        if job.enabled and not any(o.startswith("hydra.run.dir=") for o in hc.overrides.hydra):
+        if distributed.from_env().enabled and not any(
+            o.startswith("hydra.run.dir=") for o in hc.overrides.hydra
+        ):
             raise ConfigError(
                 "data-parallel runs need one run directory for all processes: pass hydra.run.dir=<dir> "
                 "(the default name holds the time, which differs between processes)"
             )
-        result = run(cfg, hc.runtime.output_dir, overrides)
-    except (ConfigError, DatasetError, CheckpointError) as e:
-        log.error("%s", e)
-        sys.exit(EXIT_BAD_INPUT)
-    except TrainingDiverged as e:
-        log.error("%s", e)
-        sys.exit(EXIT_DIVERGED)
+        return run(cfg, hc.runtime.output_dir, overrides)
+
+    result = run_command(start, cfg, log)
     target = cfg.get("optimized_metric")
     if not target:
         return None
@@ -498,14 +491,15 @@ def preflight(argv: Sequence[str]) -> None:
     try:
         cfg = compose_config(overrides, config_dir)
         check_config(cfg, TRAIN_RULES)
+        planner_spec(cfg.planner)
         with open_dict(cfg):
             cfg.data.path = canonical_path(cfg.data.path)
         resolved = OmegaConf.to_container(cfg, resolve=True)
         resume = rundir.resume_mode(cfg.trainer.resume)
         rundir.preflight(Path(dirs[-1]).expanduser().resolve(), resolved, resume, bool(cfg.get("overwrite")))
-    except (ConfigError, CheckpointError) as e:
+    except USER_ERRORS as e:
         stamp = datetime.now().strftime("%Y-%m-%d %H:%M:%S,%f")[:-3]
-        print(f"[{stamp}][deep_irl.train][ERROR] - {e}", flush=True)
+        print(f"[{stamp}][deep_irl.train][ERROR] - {user_message(e)}", flush=True)
         sys.exit(EXIT_BAD_INPUT)
     except Exception:  # noqa: BLE001 - not ours to judge here: Hydra reports it as usual
         return

@@ -11,19 +11,29 @@ the fix.
 
 from __future__ import annotations
 
+import difflib
 import json
 import os
 import zipfile
 import zlib
+from dataclasses import dataclass
 
 import numpy as np
 
+FORMAT_VERSION = 1
 MAX_ARRAY_BYTES = 4 << 30  # 4 GiB per array unless the caller allows more
 KIND_NAMES = {"b": "bool", "i": "integer", "u": "integer", "f": "float", "U": "string", "S": "string"}
 
 
 class DatasetError(ValueError):
-    """A dataset file or object is invalid; the message names the file, the item and the fix."""
+    """A dataset file or object is invalid; the message names the file, the item and the fix.
+
+    ``settings``: the arguments the message names (e.g. ``("horizon",)``), so that the app layer
+    can say which config keys set them."""
+
+    def __init__(self, message: str, settings: tuple[str, ...] = ()) -> None:
+        super().__init__(message)
+        self.settings = tuple(settings)
 
 
 def _size(n: int) -> str:
@@ -57,7 +67,7 @@ class Archive:
         except (zipfile.BadZipFile, OSError, ValueError) as e:
             raise DatasetError(
                 f"{self.path}: not a readable .npz dataset ({e}): the file is damaged, truncated or not "
-                "an .npz. Re-create the file (GridDataset.save / LatticeDataset.save)."
+                "an .npz. Re-create the file (GridDataset.save / TTCLatticeDataset.save)."
             ) from e
         self.members = {
             info.filename[: -len(".npy")]: info
@@ -81,8 +91,8 @@ class Archive:
     def keys(self) -> list[str]:
         return list(self.members)
 
-    def fail(self, what: str, fix: str) -> None:
-        raise DatasetError(f"{self.path}: {what}. {fix}")
+    def fail(self, what: str, fix: str, settings: tuple[str, ...] = ()) -> None:
+        raise DatasetError(f"{self.path}: {what}. {fix}", settings)
 
     def header(self, key: str) -> tuple[tuple[int, ...], np.dtype, bool]:
         """(shape, dtype, fortran_order) from the member's .npy header, without reading its data."""
@@ -104,7 +114,7 @@ class Archive:
         if key not in self.members:
             self.fail(
                 f"the array {key!r} is missing{why}",
-                "Re-create the file with deep-irl (GridDataset.save / LatticeDataset.save).",
+                "Re-create the file with deep-irl (GridDataset.save / TTCLatticeDataset.save).",
             )
 
     def array(
@@ -131,8 +141,9 @@ class Archive:
             self.fail(
                 f"array {key!r} declares shape {shape} ({_size(nbytes)}), more than the limit of "
                 f"{_size(self.max_bytes)} (nothing was read)",
-                "If the file is genuine, raise the limit: load_dataset(path, max_array_bytes=...) or "
-                "data.max_array_gb=... on the command line.",
+                "If the file is genuine, raise the limit: load_dataset(path, max_array_bytes=...) "
+                "(read_dataset: max_array_gb=...).",
+                ("max_array_gb",),
             )
         stored = self.members[key].file_size
         if nbytes > stored:
@@ -196,3 +207,139 @@ class Archive:
                 "Every row must belong to one sequence; re-create the file.",
             )
         return off.astype(np.int64)
+
+    # ------------------------------------------------------------------ what every dataset kind reads
+    def check_header(self, kind: str, known: set[str], extra_prefix: str | None = None) -> None:
+        """The format version, the kind, and no array the kind does not know (a misspelt optional
+        array would otherwise be dropped without a word)."""
+        if "format_version" not in self:
+            self.fail(
+                "no format_version array; this is not a deep-irl dataset", "Create it with GridDataset.save."
+            )
+        version = self.scalar("format_version", "iu")
+        if version != FORMAT_VERSION:
+            self.fail(
+                f"unknown format version {version}; this deep-irl reads version {FORMAT_VERSION}",
+                "Upgrade deep-irl or re-create the file.",
+            )
+        got = self.scalar("kind", "US") if "kind" in self else "?"
+        if got != kind:
+            self.fail(f"this is a {got!r} dataset, not {kind!r}", "Use load_dataset().")
+        unknown = [
+            k for k in self.keys if k not in known and not (extra_prefix and k.startswith(extra_prefix))
+        ]
+        if unknown:
+            hints = [
+                f"{k!r} (did you mean {difflib.get_close_matches(k, known, 1)[0]!r}?)"
+                if difflib.get_close_matches(k, known, 1)
+                else repr(k)
+                for k in unknown
+            ]
+            self.fail(
+                f"unknown arrays {', '.join(hints)} in a {kind} dataset",
+                f"Use the keys of docs/data.md: {sorted(known)}.",
+            )
+
+    def shaped(self, key: str, kinds: str, shape: tuple[int, ...], like: str = "") -> np.ndarray:
+        """Array ``key`` of dtype kind ``kinds`` and exactly ``shape`` (``like``: whose shape it
+        must match, for the message)."""
+        arr = self.array(key, kinds, ndim=len(shape))
+        if arr.shape != shape:
+            self.fail(f"{key!r} has shape {arr.shape}, expected {shape}{like}", "Re-create the file.")
+        return arr
+
+    def optional(self, key: str, kinds: str, shape: tuple[int, ...]) -> np.ndarray | None:
+        """:meth:`shaped` when the file holds ``key``, else None."""
+        return self.shaped(key, kinds, shape) if key in self else None
+
+    def sequences(self, offsets_key: str, rows_key: str, n: int, rows: np.ndarray) -> list[np.ndarray]:
+        """``n`` variable-length sequences: ``rows`` cut at the offsets ``offsets_key``."""
+        off = self.offsets(offsets_key, rows_key, n, len(rows))
+        return [rows[off[j] : off[j + 1]] for j in range(n)]
+
+    def actions(self, n: int) -> list[np.ndarray] | None:
+        """The optional actions of ``n`` demonstrations: ``actions`` and ``action_offsets`` come
+        together."""
+        if "actions" not in self and "action_offsets" not in self:
+            return None
+        for key, other in (("actions", "action_offsets"), ("action_offsets", "actions")):
+            self.require(key, f" (the file has {other!r}, and one needs the other)")
+        acts = self.array("actions", "iu", ndim=1, fix="Store action indices as integers (-1: not recorded).")
+        return self.sequences("action_offsets", "actions", n, acts)
+
+    def map_stack(self) -> MapStack:
+        """``feature_names``, ``map_shape`` and ``features`` of a grid-map file, with their shapes
+        checked against each other (before the features are read where the header tells)."""
+        names = self.strings("feature_names")
+        C = len(names)
+        shapes = self.array("map_shape", "iu", ndim=2, fix="Give (H, W) of each map as integers.")
+        n = len(shapes)
+        if shapes.shape[1:] != (2,):
+            self.fail(f"map_shape has shape {shapes.shape}, expected (N, 2)", "Give (H, W) of each map.")
+        feats = self.array("features", "f", ndim=4, fix="Store features as float32 (N, C, H, W).")
+        if feats.shape[:2] != (n, C):
+            self.fail(
+                f"features have shape {feats.shape}, expected ({n}, {C}, H, W) for {n} maps of {C} "
+                f"channels {names}",
+                "Store one (C, H, W) block per map, channels in feature_names order.",
+            )
+        H, W = feats.shape[2:]
+        bad = np.flatnonzero(
+            (shapes[:, 0] < 1) | (shapes[:, 0] > H) | (shapes[:, 1] < 1) | (shapes[:, 1] > W)
+        )
+        if bad.size:
+            i = int(bad[0])
+            self.fail(
+                f"map_shape[{i}] = {tuple(int(x) for x in shapes[i])} is outside 1..{H} x 1..{W} "
+                "(the padded arrays' size)",
+                "Give each map's true (H, W); negative or oversized shapes would crop or misread it.",
+            )
+        return MapStack(self, names, shapes, feats)
+
+
+@dataclass
+class MapStack:
+    """The per-map arrays of a grid-map file (grid and pose-lattice datasets): ``names`` (C,),
+    ``shapes`` (N, 2) each map's true (H, W), ``features`` (N, C, H, W) padded."""
+
+    archive: Archive
+    names: list[str]
+    shapes: np.ndarray
+    features: np.ndarray
+
+    @property
+    def n(self) -> int:
+        return len(self.shapes)
+
+    @property
+    def padded_shape(self) -> tuple[int, int]:
+        return tuple(self.features.shape[2:])
+
+    def grid(self, key: str, kinds: str, *, optional: bool = False) -> np.ndarray | None:
+        """Per-cell array ``key`` (N, H, W) of the padded size (None when ``optional`` and absent)."""
+        if optional and key not in self.archive:
+            return None
+        return self.archive.shaped(key, kinds, (self.n, *self.padded_shape), " like features' (N, H, W)")
+
+    def fields(self) -> dict:
+        """The constructor arguments every grid-map kind shares: features and passable masks
+        (cropped to each map), feature names and units, cell sizes, origins, map groups, meta and
+        the file's name as ``source``."""
+        a, n = self.archive, self.n
+        return {
+            "features": self.per_map(self.features),
+            "passable": self.per_map(self.grid("passable", "b")),
+            "feature_names": self.names,
+            "feature_units": a.strings("feature_units", len(self.names)) if "feature_units" in a else None,
+            "cell_size": a.optional("cell_size", "fiu", (n,)),
+            "origin": a.optional("origin", "fiu", (n, 2)),
+            "map_group": a.optional("map_group", "iu", (n,)),
+            "meta": a.json("meta_json") if "meta_json" in a else {},
+            "source": a.path,
+        }
+
+    def per_map(self, arr: np.ndarray | None) -> list[np.ndarray] | None:
+        """A padded (N, ..., H, W) array as N arrays cropped to each map's size."""
+        if arr is None:
+            return None
+        return [arr[i][..., : self.shapes[i][0], : self.shapes[i][1]] for i in range(self.n)]

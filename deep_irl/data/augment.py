@@ -36,7 +36,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from deep_irl.data.dataset import GridDataset
+from deep_irl.data.grid import GridDataset
 
 
 @dataclass(frozen=True)

@@ -13,10 +13,12 @@ reproducible from a :class:`numpy.random.Generator`.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 import torch
 
-from deep_irl.data.dataset import GridDataset
+from deep_irl.data.grid import GridDataset
 from deep_irl.mdp import GridMDP
 from deep_irl.planning import value_iteration
 
@@ -26,6 +28,34 @@ WORLD_CONNECTIVITY = 4
 WORLD_INVALID = "stay"
 WORLD_SLIP = 0.3
 WORLD_GAMMA = 0.9
+EXPERT = "greedy policy of discounted hard value iteration under true_reward, rolled out with slip"
+
+
+@dataclass(frozen=True)
+class ExpertWorld:
+    """The size of a synthetic world (ObjectWorld, BinaryWorld) and how its expert demonstrates:
+    ``n_maps`` square maps of ``size`` cells, ``demos_per_map`` demonstrations of
+    ``demo_length`` states each, the world's ``slip`` and discount, all drawn from ``seed``."""
+
+    n_maps: int = 16
+    size: int = 32
+    demos_per_map: int = 128
+    demo_length: int = 8
+    seed: int = 0
+    slip: float = WORLD_SLIP
+    gamma: float = WORLD_GAMMA
+
+    def meta(self, generator: str, reference: str, **parameters) -> dict:
+        """The provenance a world's dataset records (``parameters``: the world's own, e.g. p_blue)."""
+        sizes = {"n_maps": self.n_maps, "size": self.size, "demos_per_map": self.demos_per_map}
+        return {
+            "generator": generator,
+            "reference": reference,
+            "seed": int(self.seed),
+            "gamma": float(self.gamma),
+            "parameters": {**sizes, "demo_length": self.demo_length, "slip": self.slip, **parameters},
+            "expert": EXPERT,
+        }
 
 
 def greedy_policy(mdp: GridMDP, reward: torch.Tensor | np.ndarray, gamma: float) -> torch.Tensor:
@@ -137,11 +167,7 @@ def expert_dataset(
     features: np.ndarray,
     feature_names: list[str],
     true_reward: np.ndarray,
-    *,
-    demos_per_map: int,
-    demo_length: int,
-    gamma: float,
-    slip: float,
+    world: ExpertWorld,
     rng: np.random.Generator,
     meta: dict,
     feature_units: list[str] | None = None,
@@ -151,9 +177,15 @@ def expert_dataset(
     n, _, H, W = features.shape
     if H != W:
         raise ValueError(f"expert_dataset: square maps expected, got {H} x {W}")
+    slip = world.slip
     mdp = world_mdp(n, H, slip)
     cells, actions, traj_map = demonstrations(
-        mdp, true_reward, demos_per_map=demos_per_map, length=demo_length, gamma=gamma, rng=rng
+        mdp,
+        true_reward,
+        demos_per_map=world.demos_per_map,
+        length=world.demo_length,
+        gamma=world.gamma,
+        rng=rng,
     )
     return GridDataset(
         features=[f.astype(np.float32) for f in features],

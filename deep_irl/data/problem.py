@@ -10,12 +10,12 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass
 
-import numpy as np
 import torch
 
-from deep_irl.data.dataset import GridDataset, LatticeDataset
+from deep_irl.data.archive import DatasetError
+from deep_irl.data.base import Dataset
 from deep_irl.mdp import GridMDP, StateLatticeMDP, TabularMDP
-from deep_irl.planning import Starts, Trajectories
+from deep_irl.planning import PlannerSpec, Starts, Trajectories
 
 
 @dataclass
@@ -29,9 +29,8 @@ class Batch:
     expert: torch.Tensor
     starts: Starts
     true_reward: torch.Tensor | None
-    horizon: int | None
-    gamma: float
-    reach_goal: bool = False
+    horizon: int | None  # T of this batch (planner.horizon "demos": its longest demonstration)
+    planner: PlannerSpec
     # Goal-conditioned demonstrations cut short (reach_goal): ``complete`` (N,) is False for them;
     # ``cut_starts`` enters their weight where each stops. ``expert`` then leaves out the cell each
     # stops at: the objective is the likelihood of the path up to there,
@@ -41,12 +40,12 @@ class Batch:
     cut_starts: Starts | None = None
 
     @property
-    def plan_kwargs(self) -> dict:
-        """The planner semantics of this batch (horizon, gamma, reach_goal)."""
-        kw: dict = {"horizon": self.horizon, "gamma": self.gamma}
-        if self.reach_goal:
-            kw["reach_goal"] = True
-        return kw
+    def gamma(self) -> float:
+        return self.planner.gamma
+
+    def planner_args(self, *, how: bool = True) -> dict:
+        """The planner's keyword arguments for this batch (:meth:`PlannerSpec.kwargs`)."""
+        return self.planner.kwargs(self.horizon, how=how)
 
     @property
     def size(self) -> int:
@@ -54,93 +53,36 @@ class Batch:
 
 
 class Problem:
-    """A dataset (split) ready for planning.
+    """A dataset (split) ready for planning under ``planner``'s semantics.
 
     Args:
-        dataset: a :class:`GridDataset`, :class:`LatticeDataset` or
-            :class:`~deep_irl.data.lattice_paths.LatticePathDataset` (kind ``"lattice_paths"``).
-        horizon: ``"demos"`` (finite, T = the longest demonstration of each batch; each
-            demonstration enters at step T - L), an int T, or None (discounted).
-        gamma: the planner's discount (1.0 with a finite horizon unless given).
-        horizon_factor: with ``"demos"``, plan each demonstration of L states over
-            ceil(factor * L) steps (goal-directed demonstrations may take detours; 1 otherwise).
-        reach_goal: model only trajectories that reach a goal within their horizon (the MaxEnt
-            distribution over goal-reaching paths; goal-directed datasets).
-        align: ``"end"`` (a demonstration of L states is planned as the last L steps: it ends
-            at the horizon or a goal) or ``"start"`` (it starts at step 0 and is a prefix of a
-            T-step trajectory, e.g. one decision at a lattice's root; needs an int horizon and
-            the likelihood objective).
+        dataset: any :class:`~deep_irl.data.base.Dataset` (grid maps, TTC lattices, pose lattices).
+        planner: the :class:`~deep_irl.planning.PlannerSpec` (default: finite horizon
+            ``"demos"``, each demonstration ending at the horizon).
         device: where tensors live.
     """
 
     def __init__(
-        self,
-        dataset: GridDataset | LatticeDataset,
-        horizon: int | str | None = "demos",
-        gamma: float | None = None,
-        device: str | torch.device = "cpu",
-        horizon_factor: float = 1.0,
-        reach_goal: bool = False,
-        align: str = "end",
+        self, dataset: Dataset, planner: PlannerSpec | None = None, device: str | torch.device = "cpu"
     ) -> None:
         self.dataset = dataset
-        self.kind = "grid" if isinstance(dataset, GridDataset) else getattr(dataset, "kind", "lattice")
-        # State-action rewards (lattice paths) need expert visitations per action.
-        self.per_action = bool(getattr(dataset, "state_action", False))
+        self.planner = PlannerSpec() if planner is None else planner
         self.device = torch.device(device)
-        self.horizon_mode = horizon
-        if horizon is None and (gamma is None or gamma >= 1.0):
-            raise ValueError("discounted planning (horizon: null) needs planner.gamma < 1")
-        self.gamma = 1.0 if gamma is None else float(gamma)
-        self.horizon_factor = float(horizon_factor)
-        self.reach_goal = bool(reach_goal)
-        if self.horizon_factor < 1.0:
-            raise ValueError(f"planner.horizon_factor must be >= 1, got {horizon_factor}")
-        if align not in ("end", "start"):
-            raise ValueError(f"planner.align must be 'end' or 'start', got {align!r}")
-        if align == "start" and not isinstance(horizon, int):
-            raise ValueError("planner.align=start needs an integer planner.horizon")
-        self.align = align
-        self.mdp = dataset.mdp(device=self.device)
-        self.features = dataset.feature_tensor(device=self.device)
-        self.demos = dataset.trajectory_tensor(device=self.device)
-        if self.kind == "grid":
-            self.true_reward = dataset.reward_tensor(device=self.device)
-            self.cell_size = np.asarray(dataset.cell_size, dtype=np.float64)
-        else:
-            tr = getattr(dataset, "true_reward", None)
-            self.true_reward = None if tr is None else torch.from_numpy(tr.astype(np.float32)).to(self.device)
-            self.cell_size = np.asarray(
-                getattr(dataset, "cell_size", np.ones(dataset.n_maps)), dtype=np.float64
-            )
-        self.n_maps = dataset.n_maps
-        if isinstance(horizon, int) and self.demos.max_length > horizon:
-            raise ValueError(
-                f"a demonstration has {self.demos.max_length} states, more than horizon {horizon}"
-            )
+        # State-action rewards (pose lattices) need expert visitations per action.
+        self.per_action = dataset.state_action
+        inputs = dataset.planner_inputs(self.planner, self.device)
+        self.mdp, self.features, self.demos = inputs.mdp, inputs.features, inputs.demos
+        self.true_reward, self.cell_size = inputs.true_reward, inputs.cell_size
         # Demonstrations cut short before their goal matter to the goal-conditioned model only.
-        self.cut = self.steps_left = None
-        if self.reach_goal and self.kind == "grid":
-            no_goal = sorted(
-                {int(m) for m in dataset.traj_map if not dataset.goals or not dataset.goals[int(m)].any()}
+        self.cut, self.steps_left = inputs.cut, inputs.steps_left
+        self.n_maps = dataset.n_maps
+        horizon = self.planner.horizon
+        if isinstance(horizon, int) and self.demos.max_length > horizon:
+            raise DatasetError(
+                f"{dataset.source}: a demonstration has {self.demos.max_length} states, more than "
+                f"horizon {horizon}. Plan with a longer horizon (or horizon=demos).",
+                ("horizon",),
             )
-            if no_goal:
-                raise ValueError(
-                    f"{dataset.source}: planner.reach_goal=true but map {no_goal[0]} (of {len(no_goal)}) has "
-                    "demonstrations and no goal cell; give every map a goal or set planner.reach_goal=false"
-                )
-            cut = dataset.incomplete()
-            if cut.any():
-                self.cut = torch.from_numpy(cut).to(self.device)
-                self.steps_left = torch.from_numpy(dataset.steps_left()).to(self.device)
-                if isinstance(horizon, int):
-                    need = self.demos.lengths + self.steps_left
-                    if bool((need > horizon).any()):
-                        j = int((need > horizon).nonzero()[0])
-                        raise ValueError(
-                            f"{dataset.source}: trajectory {j} stops {int(self.steps_left[j])} moves before its "
-                            f"goal and needs a horizon of {int(need[j])} states, more than planner.horizon={horizon}"
-                        )
 
     @property
     def n_channels(self) -> int:
@@ -151,11 +93,11 @@ class Problem:
         return list(self.dataset.feature_names)
 
     def batch_horizon(self, demos: Trajectories) -> int | None:
-        if self.horizon_mode is None:
-            return None
-        if self.horizon_mode == "demos":
+        """T of a batch with these demonstrations (None: discounted)."""
+        h = self.planner.horizon
+        if h == "demos":
             return int(demos.planned_steps.max())
-        return int(self.horizon_mode)
+        return h
 
     def batch(self, index: Sequence[int] | torch.Tensor | None = None) -> Batch:
         """The maps ``index`` (all when None) with their demonstrations and statistics."""
@@ -175,10 +117,11 @@ class Problem:
         # the fewest moves to its goal (L + steps left), so that the goal is in reach.
         planned = lengths if cut is None else lengths + self.steps_left[keep]
         horizons = None
-        if self.align == "start":
-            horizons = torch.full_like(lengths, int(self.horizon_mode))
-        elif self.horizon_mode == "demos" and (self.horizon_factor != 1.0 or cut is not None):
-            horizons = torch.ceil(planned.double() * self.horizon_factor).long()
+        p = self.planner
+        if p.align == "start":
+            horizons = torch.full_like(lengths, int(p.horizon))
+        elif p.horizon == "demos" and (p.horizon_factor != 1.0 or cut is not None):
+            horizons = torch.ceil(planned.double() * p.horizon_factor).long()
         elif cut is not None:
             horizons = planned
         actions = None if self.demos.actions is None else self.demos.actions[keep]
@@ -191,26 +134,26 @@ class Problem:
             remap[self.demos.batch[keep]], self.demos.states[keep], lengths, actions, horizons
         )
         if len(demos) == 0:
-            raise ValueError(f"maps {idx.tolist()} hold no demonstrations")
+            raise ValueError(f"maps {idx.tolist()} hold no demonstrations")  # callers skip such batches
         horizon = self.batch_horizon(demos)
         starts = demos.starts(mdp, horizon)
         complete = cut_starts = None
         if cut is None:
             expert = demos.visitation(
-                mdp, gamma=self.gamma, per_action=self.per_action, dtype=self.features.dtype
+                mdp, gamma=p.gamma, per_action=self.per_action, dtype=self.features.dtype
             )
         else:
             # Expert counts up to the cell before each cut; the cut cell's reward is in V there.
             prefix = Trajectories(demos.batch, demos.states, lengths - cut.long(), None, horizons)
             expert = prefix.visitation(
-                mdp, gamma=self.gamma, per_action=self.per_action, dtype=self.features.dtype
+                mdp, gamma=p.gamma, per_action=self.per_action, dtype=self.features.dtype
             )
             last = lengths[cut] - 1
             n = torch.nonzero(cut).squeeze(1)
             cut_starts = Starts(
                 demos.batch[n],
                 demos.states[n, last],
-                starts.weight[n] * self.gamma ** last.double(),
+                starts.weight[n] * p.gamma ** last.double(),
                 starts.time[n] + last,
             )
             complete = ~cut
@@ -224,8 +167,7 @@ class Problem:
             starts,
             true_reward,
             horizon,
-            self.gamma,
-            self.reach_goal,
+            p,
             complete,
             cut_starts,
         )

@@ -1,23 +1,13 @@
-"""Driving environments: highway-env's time-to-collision lattice, its expert and closed-loop evaluation.
+"""Driving environments: highway-env's time-to-collision lattice, its experts and policies.
 
 ``deep_irl.envs.highway`` builds the lattice (states, transitions, node features, reward) at a
-decision step; ``deep_irl.envs.driving`` holds policies (the lattice-planning expert, a planner for
-any node reward, IDLE, random), :func:`evaluate` (:func:`merge_evaluations` joins chunks of it)
-and :func:`record_episode`. Importing this package does not import highway-env; the functions that need it do.
+decision step; ``deep_irl.envs.policies`` holds policies (the lattice-planning expert, a planner
+for any node reward, IDLE, random); ``deep_irl.envs.drivers`` highway-env's own driver models;
+``deep_irl.envs.demos`` collects their demonstrations. Closed-loop evaluation is
+:mod:`deep_irl.eval.driving`. Importing this package does not import highway-env; the functions
+that need it do.
 """
 
-from deep_irl.envs.driving import (
-    Decision,
-    LatticePlanner,
-    RandomPolicy,
-    evaluate,
-    expert_policy,
-    idle_policy,
-    merge_evaluations,
-    plan_root,
-    record_episode,
-    run_episode,
-)
 from deep_irl.envs.highway import (
     ACTION_NAMES,
     COLLISION_RULES,
@@ -25,7 +15,7 @@ from deep_irl.envs.highway import (
     EXPERT_SETTINGS,
     FEATURE_NAMES,
     HighwaySettings,
-    Lattice,
+    TTCLattice,
     build_lattice,
     lattices_to_mdp,
     make_env,
@@ -33,6 +23,14 @@ from deep_irl.envs.highway import (
     settings_lattice,
     stack_features,
     stack_rewards,
+)
+from deep_irl.envs.policies import (
+    Decision,
+    RandomPolicy,
+    TTCPlanner,
+    expert_policy,
+    idle_policy,
+    plan_root,
 )
 
 __all__ = [
@@ -43,20 +41,16 @@ __all__ = [
     "FEATURE_NAMES",
     "Decision",
     "HighwaySettings",
-    "Lattice",
-    "LatticePlanner",
+    "TTCLattice",
+    "TTCPlanner",
     "RandomPolicy",
     "build_lattice",
-    "evaluate",
     "expert_policy",
     "idle_policy",
     "lattices_to_mdp",
     "make_env",
-    "merge_evaluations",
     "node_features",
     "plan_root",
-    "record_episode",
-    "run_episode",
     "settings_lattice",
     "stack_features",
     "stack_rewards",

@@ -1,4 +1,4 @@
-"""Demonstrations of a driving style on the TTC lattice, as a ``LatticeDataset`` (docs/highway.md).
+"""Demonstrations of a driving style on the TTC lattice, as a ``TTCLatticeDataset`` (docs/highway.md).
 
 Each policy step of an episode becomes one lattice: the lattice built at that step (with the
 traffic features), the decision as nodes [root, next_state[root, a]] with actions [a] ([root] when
@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from deep_irl.data import LatticeDataset
+from deep_irl.data import TTCLatticeDataset
 from deep_irl.envs.drivers import (
     DRIVER_MODELS,
     STYLES,
@@ -26,15 +26,15 @@ from deep_irl.envs.drivers import (
     install_driver,
     meta_action,
 )
-from deep_irl.envs.driving import ego_facts, expert_policy
 from deep_irl.envs.highway import (
     ACTION_NAMES,
     EXPERT_SETTINGS,
     IDLE,
     HighwaySettings,
-    Lattice,
+    TTCLattice,
     settings_lattice,
 )
+from deep_irl.envs.policies import ego_facts, expert_policy
 
 TRAIN_SEEDS_START = 0
 """Training episodes use seeds 0, 1, ... at every density."""
@@ -91,7 +91,7 @@ def style_settings(
 
 def drive_style(
     style: str, settings: HighwaySettings, seed: int, max_steps: int | None = None
-) -> tuple[list[Lattice], list[dict[str, Any]], bool]:
+) -> tuple[list[TTCLattice], list[dict[str, Any]], bool]:
     """One episode of ``style`` from ``env.reset(seed=seed)``: (lattices, rows, crashed)."""
     from deep_irl.envs.highway import make_env
 
@@ -100,7 +100,7 @@ def drive_style(
     env = make_env(settings)
     cap = settings.max_steps if max_steps is None else max_steps
     planner = expert_policy(settings) if style == "vi" else None
-    lattices: list[Lattice] = []
+    lattices: list[TTCLattice] = []
     rows: list[dict[str, Any]] = []
     crashed = False
     try:
@@ -156,7 +156,7 @@ def collect_style(
     target_speeds: Sequence[float] | None = DRIVER_TARGET_SPEEDS,
     collisions: str = DRIVER_COLLISIONS,
     lane_changes: str = DRIVER_LANE_CHANGES,
-) -> tuple[LatticeDataset, dict]:
+) -> tuple[TTCLatticeDataset, dict]:
     """``episodes`` episodes of ``style`` at each density (seeds seed .. seed + episodes - 1), the
     ego tracking ``target_speeds`` on lattices with the ``collisions`` and ``lane_changes`` rules
     (:func:`style_settings`; recorded as ``meta.target_speeds``, ``meta.collisions`` and
@@ -166,7 +166,7 @@ def collect_style(
     crashed, reward, root, root_terminal, ambiguous, unavailable, n_real, grid_shape) and a
     summary (crashes per density, the mapping's ambiguity and unavailability rates, wall time)."""
     t0 = time.perf_counter()
-    lattices: list[Lattice] = []
+    lattices: list[TTCLattice] = []
     rows: list[dict[str, Any]] = []
     crashed_eps: dict[str, list[int]] = {}
     n_ep = 0
@@ -237,8 +237,8 @@ def collect_style(
     return ds, summary
 
 
-def to_dataset(lattices: Sequence[Lattice], rows: Sequence[dict[str, Any]]) -> LatticeDataset:
-    """Lattices and their decision rows as one ``LatticeDataset`` (split by ``episode``)."""
+def to_dataset(lattices: Sequence[TTCLattice], rows: Sequence[dict[str, Any]]) -> TTCLatticeDataset:
+    """Lattices and their decision rows as one ``TTCLatticeDataset`` (split by ``episode``)."""
     S = max(lat.n_states for lat in lattices)
     pads = [lat.padded(S) for lat in lattices]
     trajectories, actions = [], []
@@ -273,7 +273,7 @@ def to_dataset(lattices: Sequence[Lattice], rows: Sequence[dict[str, Any]]) -> L
     }
     extras["n_real"] = np.array([lat.n_real for lat in lattices], dtype=np.int64)
     extras["grid_shape"] = np.array([lat.shape for lat in lattices], dtype=np.int64)
-    return LatticeDataset(
+    return TTCLatticeDataset(
         node_features=np.stack([p.features for p in pads]).astype(np.float32),
         next_state=np.stack([p.next_state for p in pads]).astype(np.int64),
         available=np.stack([p.available for p in pads]),
@@ -290,7 +290,7 @@ def to_dataset(lattices: Sequence[Lattice], rows: Sequence[dict[str, Any]]) -> L
 
 
 class RecordingExpert:
-    """A style's expert as a policy for :func:`deep_irl.envs.driving.evaluate` that also records
+    """A style's expert as a policy for :func:`deep_irl.eval.driving.drive_policy` that also records
     its decisions on the lattice (``lattices``, ``actions``): the expert's states, on which the
     other policies' action agreement is measured. ``settings`` must be the evaluation's."""
 
@@ -299,9 +299,9 @@ class RecordingExpert:
             raise ValueError(f"unknown driver style {style!r}: expected one of {', '.join(STYLES)}")
         self.style, self.settings = style, settings
         self.planner = expert_policy(settings) if style == "vi" else None
-        self.lattices: list[Lattice] = []
+        self.lattices: list[TTCLattice] = []
         self.actions: list[int] = []
-        self._pending: tuple[Lattice, EgoSnapshot] | None = None
+        self._pending: tuple[TTCLattice, EgoSnapshot] | None = None
 
     def __call__(self, env: Any) -> int:
         if self.planner is not None:

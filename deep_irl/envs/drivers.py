@@ -164,7 +164,7 @@ def meta_action(
 
 
 class DriverPolicy:
-    """A policy for :func:`deep_irl.envs.driving.evaluate`: the driver model of ``style`` drives.
+    """A policy for :func:`deep_irl.eval.driving.drive_policy`: the driver model of ``style`` drives.
 
     Installed on the first call of an episode; returns IDLE, which the model ignores."""
 

@@ -192,7 +192,7 @@ def time_quantization(env: Any, settings: HighwaySettings | None = None) -> floa
 
 
 @dataclass
-class Lattice:
+class TTCLattice:
     """One TTC lattice, built at one decision step.
 
     Attributes:
@@ -264,7 +264,7 @@ class Lattice:
         out = r[:, None] + self.action_reward[None, :] + np.where(self.terminal[nxt], r[nxt], 0.0)
         return np.ascontiguousarray(out.T)
 
-    def padded(self, n_states: int) -> Lattice:
+    def padded(self, n_states: int) -> TTCLattice:
         """This lattice with terminal, unreachable padding nodes up to ``n_states`` (features 0)."""
         S = self.n_states
         if n_states < S:
@@ -273,7 +273,7 @@ class Lattice:
             return self
         extra = n_states - S
         pad = np.arange(S, n_states, dtype=np.int64)
-        return Lattice(
+        return TTCLattice(
             next_state=np.concatenate([self.next_state, np.repeat(pad[:, None], N_ACTIONS, 1)]),
             available=np.concatenate([self.available, np.zeros((extra, N_ACTIONS), bool)]),
             terminal=np.concatenate([self.terminal, np.ones(extra, bool)]),
@@ -422,7 +422,7 @@ def build_lattice(
     traffic: bool = False,
     collisions: str = "terminal",
     lane_changes: str = "any",
-) -> Lattice:
+) -> TTCLattice:
     """The TTC lattice of ``env``'s current state (a gym env or its unwrapped highway-env).
 
     Args:
@@ -468,7 +468,7 @@ def build_lattice(
     if traffic:
         extra = traffic_features(env, shape, np.asarray(ego.target_speeds), dt)  # type: ignore[arg-type]
         features, names = np.concatenate([features, extra], axis=1), DRIVER_FEATURE_NAMES
-    return Lattice(
+    return TTCLattice(
         next_state=next_state,
         available=available,
         terminal=terminal,
@@ -504,7 +504,7 @@ def absorb_collisions(
     return next_state, available, terminal
 
 
-def settings_lattice(env: Any, settings: HighwaySettings) -> Lattice:
+def settings_lattice(env: Any, settings: HighwaySettings) -> TTCLattice:
     """:func:`build_lattice` with everything ``settings`` says (horizon, step, traffic, rules)."""
     return build_lattice(
         env,
@@ -518,7 +518,7 @@ def settings_lattice(env: Any, settings: HighwaySettings) -> Lattice:
 
 # ---------------------------------------------------------------------- batches
 def lattices_to_mdp(
-    lattices: Sequence[Lattice], device: str | torch.device = "cpu", n_states: int | None = None
+    lattices: Sequence[TTCLattice], device: str | torch.device = "cpu", n_states: int | None = None
 ) -> TabularMDP:
     """A batched :class:`TabularMDP` of the lattices, padded to a common node count."""
     S = max(lat.n_states for lat in lattices) if n_states is None else int(n_states)
@@ -530,13 +530,13 @@ def lattices_to_mdp(
     )
 
 
-def stack_features(lattices: Sequence[Lattice], n_states: int | None = None) -> np.ndarray:
+def stack_features(lattices: Sequence[TTCLattice], n_states: int | None = None) -> np.ndarray:
     """float32 (B, S, F) node features, padded with zeros."""
     S = max(lat.n_states for lat in lattices) if n_states is None else int(n_states)
     return np.stack([lat.padded(S).features for lat in lattices])
 
 
-def stack_rewards(lattices: Sequence[Lattice], n_states: int | None = None) -> np.ndarray:
+def stack_rewards(lattices: Sequence[TTCLattice], n_states: int | None = None) -> np.ndarray:
     """float64 (B, S) env state rewards, padded with zeros."""
     S = max(lat.n_states for lat in lattices) if n_states is None else int(n_states)
     return np.stack([lat.padded(S).env_reward for lat in lattices])

@@ -1,4 +1,4 @@
-"""Lattice node features about the surrounding traffic, the quantities driver styles differ in.
+"""TTC-lattice node features about the surrounding traffic, the quantities driver styles differ in.
 
 Why: the TTC features (deep_irl.envs.highway) only see predicted collisions. IDM and MOBIL, the
 models behind highway-env's drivers, decide on other quantities: the time gap to the leader

@@ -1,5 +1,11 @@
-"""Closed-loop evaluation of a lattice reward: drive highway-env with the policy that plans on the
-TTC lattice under the learned reward, against the expert, IDLE and random baselines.
+"""Closed-loop driving evaluation on highway-env: episodes driven by any policy
+(:func:`run_episode`, :func:`drive_policy`, :func:`merge_drives`, :func:`record_episode`), and
+a learned TTC-lattice reward driven against the expert, IDLE, random and fixed-reward baselines
+(:func:`closed_loop`).
+
+:func:`drive_policy` runs episodes and reports crash rate, return under the environment's
+reward, speed, right-most-lane share, episode lengths, lane changes per km, leader headways and
+the action histogram.
 
 Also: what the learned reward says about each feature (partial dependence of the reward on
 collision risk, lane and speed, as plots) and whether it ranks them the way the environment's
@@ -9,20 +15,264 @@ lattice nodes of a dataset, for the learned and for the environment's reward).
 
 from __future__ import annotations
 
+import time
 from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 
-from deep_irl.data import LatticeDataset
+from deep_irl.data import TTCLatticeDataset
+from deep_irl.envs.drivers import DRIVER_MODELS, DriverPolicy
+from deep_irl.envs.highway import (
+    ACTION_NAMES,
+    DRIVER_FEATURE_NAMES,
+    EXPERT_SETTINGS,
+    FEATURE_NAMES,
+    N_ACTIONS,
+    HighwaySettings,
+    make_env,
+)
+from deep_irl.envs.policies import (
+    Policy,
+    RandomPolicy,
+    TTCPlanner,
+    ego_facts,
+    expert_policy,
+    idle_policy,
+)
+from deep_irl.envs.traffic import leader_headway
 from deep_irl.rewards import RewardNet
 
+
+# ---------------------------------------------------------------------- episodes
+def run_episode(
+    policy: Policy | Callable[[Any], int],
+    env: Any,
+    seed: int,
+    max_steps: int | None = None,
+    on_step: Callable[[dict], None] | None = None,
+) -> dict:
+    """One episode from ``env.reset(seed=seed)``; returns its record.
+
+    ``on_step`` (optional) receives, before each step, ``{"step", "action", "env"}``. Besides the
+    actions the record holds, after every step, the ego's lane id (``lanes``, the lane at reset
+    first), its time headway to its leader (``headways``, s, nan without one: :func:`leader_headway`)
+    and the distance driven (``distance_m``, forward speed x policy period, summed).
+    """
+    if hasattr(policy, "reset"):
+        policy.reset(seed)
+    env.reset(seed=seed)
+    dt = 1.0 / float(env.unwrapped.config["policy_frequency"])
+    ret, steps, crashed, dist = 0.0, 0, False, 0.0
+    speeds, right, actions = [], [], []
+    lanes, headways = [ego_facts(env)[2]], []
+    while True:
+        a = int(policy(env))
+        if not 0 <= a < N_ACTIONS:
+            raise ValueError(f"policy returned action {a}, outside 0..{N_ACTIONS - 1}")
+        if on_step is not None:
+            on_step({"step": steps, "action": a, "env": env})
+        _, r, terminated, truncated, info = env.step(a)
+        if hasattr(policy, "after_step"):
+            policy.after_step(env)
+        ret += float(r)
+        steps += 1
+        actions.append(a)
+        s, rl, lane = ego_facts(env)
+        speeds.append(s)
+        right.append(rl)
+        lanes.append(lane)
+        headways.append(leader_headway(env))
+        dist += max(s, 0.0) * dt
+        crashed = bool(info.get("crashed", env.unwrapped.vehicle.crashed))
+        if terminated or truncated or (max_steps is not None and steps >= max_steps):
+            break
+    return {
+        "seed": seed,
+        "return": ret,
+        "length": steps,
+        "crashed": crashed,
+        "speeds": speeds,
+        "rightmost": right,
+        "actions": actions,
+        "lanes": lanes,
+        "headways": headways,
+        "distance_m": dist,
+    }
+
+
+def drive_policy(
+    policy: Policy | Callable[[Any], int],
+    episodes: int,
+    seed: int = 0,
+    settings: HighwaySettings = EXPERT_SETTINGS,
+    max_steps: int | None = None,
+    progress: Callable[..., None] | None = None,
+    label: str = "policy",
+) -> dict:
+    """Run ``episodes`` episodes (seeds seed, seed + 1, ...) and summarise; ``progress`` (e.g.
+    ``logging.info``) gets a line about every 10% of the episodes.
+
+    Returns a dict: ``episodes``, ``crashes``, ``crash_rate``, ``mean_return`` (the env's
+    reward, summed per episode), ``returns``, ``mean_speed`` (m/s, forward speed after each
+    step, over all steps), ``right_lane_share`` (share of steps ending in the right-most lane),
+    ``episode_lengths``, ``mean_length``, ``crashed`` (per episode), ``action_histogram`` (name ->
+    count), ``action_share``, ``lane_changes_per_km`` (changes of the ego's lane id, over the
+    distance driven), ``lane_share`` (share of steps ending in each lane, left-most first),
+    ``headways`` (every finite leader headway after a step, s), ``mean_headway``, ``wall_s``, and
+    the totals behind the means (``steps``, ``lane_changes``, ``distance_km``), so that
+    :func:`merge_drives` can join drives of consecutive seed ranges exactly.
+    """
+    if episodes < 1:
+        raise ValueError(f"episodes must be >= 1, got {episodes}")
+    cap = settings.max_steps if max_steps is None else max_steps
+    env = make_env(settings)
+    n_lanes = int(env.unwrapped.config.get("lanes_count", 1))
+    t0 = time.perf_counter()
+    records: list[dict] = []
+    try:
+        every = max(1, episodes // 10)
+        for k in range(episodes):
+            records.append(run_episode(policy, env, seed + k, cap))
+            if progress is not None and ((k + 1) % every == 0 or k + 1 == episodes):
+                done = k + 1
+                crashes = sum(r["crashed"] for r in records)
+                elapsed = time.perf_counter() - t0
+                progress(
+                    "driving %s: %d/%d episodes, %d crashes, %.0f s (eta %.0f s)",
+                    label,
+                    done,
+                    episodes,
+                    crashes,
+                    elapsed,
+                    elapsed / done * (episodes - done),
+                )
+    finally:
+        env.close()
+    counts = np.bincount(np.concatenate([r["actions"] for r in records]), minlength=N_ACTIONS)
+    speeds = np.concatenate([r["speeds"] for r in records])
+    right = np.concatenate([r["rightmost"] for r in records])
+    crashes = int(sum(r["crashed"] for r in records))
+    returns = [float(r["return"]) for r in records]
+    lengths = [int(r["length"]) for r in records]
+    changes = sum(int(np.count_nonzero(np.diff(r["lanes"]))) for r in records)
+    km = sum(r["distance_m"] for r in records) / 1000.0
+    lanes = np.concatenate([r["lanes"][1:] for r in records]).astype(np.int64)
+    headways = np.concatenate([r["headways"] for r in records])
+    headways = headways[np.isfinite(headways)]
+    return {
+        "episodes": episodes,
+        "seed": seed,
+        "crashes": crashes,
+        "crash_rate": crashes / episodes,
+        "mean_return": float(np.mean(returns)),
+        "returns": returns,
+        "mean_speed": float(speeds.mean()),
+        "right_lane_share": float(right.mean()),
+        "episode_lengths": lengths,
+        "mean_length": float(np.mean(lengths)),
+        "crashed": [bool(r["crashed"]) for r in records],
+        "action_histogram": {name: int(c) for name, c in zip(ACTION_NAMES, counts, strict=True)},
+        "action_share": {name: float(c / counts.sum()) for name, c in zip(ACTION_NAMES, counts, strict=True)},
+        "lane_changes_per_km": changes / km if km > 0 else 0.0,
+        "lane_share": (np.bincount(lanes, minlength=n_lanes) / len(lanes)).tolist(),
+        "headways": headways.tolist(),
+        "mean_headway": float(headways.mean()) if len(headways) else float("nan"),
+        "wall_s": time.perf_counter() - t0,
+        "steps": int(sum(lengths)),
+        "lane_changes": int(changes),
+        "distance_km": float(km),
+    }
+
+
+def merge_drives(parts: list[dict]) -> dict:
+    """One :func:`drive_policy` summary from summaries of consecutive seed ranges (in order): what
+    ``drive_policy`` over all their episodes returns (wall_s summed), so that long evaluations can be
+    driven, cached and resumed in chunks."""
+    if not parts:
+        raise ValueError("merge_drives needs at least one summary")
+    for a, b in zip(parts, parts[1:], strict=False):
+        if b["seed"] != a["seed"] + a["episodes"]:
+            raise ValueError(
+                f"evaluations are not consecutive: seeds {a['seed']}+{a['episodes']} then {b['seed']}"
+            )
+
+    def cat(key: str) -> list:
+        return [x for p in parts for x in p[key]]
+
+    episodes = sum(p["episodes"] for p in parts)
+    steps = sum(p["steps"] for p in parts)
+    crashes = sum(p["crashes"] for p in parts)
+    km = sum(p["distance_km"] for p in parts)
+    changes = sum(p["lane_changes"] for p in parts)
+    counts = {name: sum(p["action_histogram"][name] for p in parts) for name in ACTION_NAMES}
+    total = sum(counts.values())
+    returns, lengths, headways = cat("returns"), cat("episode_lengths"), cat("headways")
+    lanes = np.sum([np.asarray(p["lane_share"]) * p["steps"] for p in parts], axis=0)
+
+    def step_mean(key: str) -> float:
+        return float(sum(p[key] * p["steps"] for p in parts) / steps)
+
+    return {
+        "episodes": episodes,
+        "seed": parts[0]["seed"],
+        "crashes": crashes,
+        "crash_rate": crashes / episodes,
+        "mean_return": float(np.mean(returns)),
+        "returns": returns,
+        "mean_speed": step_mean("mean_speed"),
+        "right_lane_share": step_mean("right_lane_share"),
+        "episode_lengths": lengths,
+        "mean_length": float(np.mean(lengths)),
+        "crashed": cat("crashed"),
+        "action_histogram": counts,
+        "action_share": {name: float(c / total) for name, c in counts.items()},
+        "lane_changes_per_km": changes / km if km > 0 else 0.0,
+        "lane_share": (lanes / steps).tolist(),
+        "headways": headways,
+        "mean_headway": float(np.mean(headways)) if len(headways) else float("nan"),
+        "wall_s": sum(p["wall_s"] for p in parts),
+        "steps": steps,
+        "lane_changes": changes,
+        "distance_km": km,
+    }
+
+
+def record_episode(
+    policy: Policy | Callable[[Any], int],
+    seed: int = 0,
+    settings: HighwaySettings = EXPERT_SETTINGS,
+    max_steps: int | None = None,
+) -> np.ndarray:
+    """Frames (T, H, W, 3) uint8 of one episode (rgb_array rendering: after reset and each step)."""
+    cap = settings.max_steps if max_steps is None else max_steps
+    env = make_env(settings, render_mode="rgb_array")
+    frames: list[np.ndarray] = []
+    try:
+        if hasattr(policy, "reset"):
+            policy.reset(seed)
+        env.reset(seed=seed)
+        frames.append(np.asarray(env.render(), dtype=np.uint8))
+        steps = 0
+        while True:
+            _, _, terminated, truncated, _ = env.step(int(policy(env)))
+            frames.append(np.asarray(env.render(), dtype=np.uint8))
+            steps += 1
+            if terminated or truncated or (cap is not None and steps >= cap):
+                break
+    finally:
+        env.close()
+    return np.stack(frames)
+
+
+# ---------------------------------------------------------------------- a learned reward against baselines
 # Features whose ranking the environment's reward fixes (docs/highway.md): collision risk lowers
 # it, the right-most lane and speed raise it.
 RANKED_FEATURES = ("risk", "collision", "lane", "rightmost", "speed")
 
 
 def reward_fn(model: RewardNet):
-    """Node features (S, F) -> rewards (S,) with ``model`` (what LatticePlanner calls)."""
+    """Node features (S, F) -> rewards (S,) with ``model`` (what TTCPlanner calls)."""
 
     def fn(features: np.ndarray) -> np.ndarray:
         return model.predict(np.asarray(features, dtype=np.float32).T[None])[0]
@@ -61,10 +311,6 @@ BASELINE_REWARDS = {"speed_risk": speed_risk_reward, "caution": caution_reward}
 def baseline_policy(name: str, settings, style: str = "vi", seed: int = 0, feature_names=None):
     """A baseline policy by name: expert (the style's driver model, or the VI expert for ``vi``),
     idle, random, speed_risk, caution (the safety-only reward -risk)."""
-    from deep_irl.envs.drivers import DRIVER_MODELS, DriverPolicy
-    from deep_irl.envs.driving import LatticePlanner, RandomPolicy, expert_policy, idle_policy
-    from deep_irl.envs.highway import DRIVER_FEATURE_NAMES, FEATURE_NAMES
-
     if name == "expert":
         return DriverPolicy(style) if style in DRIVER_MODELS else expert_policy(settings)
     if name == "idle":
@@ -73,7 +319,7 @@ def baseline_policy(name: str, settings, style: str = "vi", seed: int = 0, featu
         return RandomPolicy(seed)
     if name in BASELINE_REWARDS:
         names = feature_names or (DRIVER_FEATURE_NAMES if settings.traffic else FEATURE_NAMES)
-        return LatticePlanner(BASELINE_REWARDS[name](names), settings)
+        return TTCPlanner(BASELINE_REWARDS[name](names), settings)
     raise ValueError(f"unknown baseline {name!r}: expected expert, idle, random, speed_risk or caution")
 
 
@@ -88,29 +334,23 @@ def closed_loop(
 ) -> dict:
     """Drive ``episodes`` seeded episodes with each policy; returns {policy: metrics} (crash rate,
     mean return under the env's reward, mean speed, right-lane share, lane changes per km, ...;
-    deep_irl.envs.driving.evaluate). ``settings``: the environment (None: the VI expert's);
+    :func:`drive_policy`). ``settings``: the environment (None: the VI expert's);
     ``style``: whose driver model the ``expert`` baseline is."""
-    from deep_irl.envs.driving import LatticePlanner, evaluate
-    from deep_irl.envs.highway import EXPERT_SETTINGS
-
     settings = EXPERT_SETTINGS if settings is None else settings
-    policies = {"learned": LatticePlanner(reward_fn(model), settings)}
+    policies = {"learned": TTCPlanner(reward_fn(model), settings)}
     for name in baselines:
         policies[name] = baseline_policy(name, settings, style, seed)
     out = {}
     for name, policy in policies.items():
-        res = evaluate(policy, episodes, seed=seed, settings=settings, progress=progress, label=name)
+        res = drive_policy(policy, episodes, seed=seed, settings=settings, progress=progress, label=name)
         out[name] = {k: v for k, v in res.items() if not isinstance(v, list)}
     return out
 
 
 def record_learned_episode(model: RewardNet, seed: int = 1000, settings=None) -> np.ndarray:
     """(T, H, W, 3) uint8 frames of one episode driven by the learned reward."""
-    from deep_irl.envs.driving import LatticePlanner, record_episode
-    from deep_irl.envs.highway import EXPERT_SETTINGS
-
     settings = EXPERT_SETTINGS if settings is None else settings
-    return record_episode(LatticePlanner(reward_fn(model), settings), seed=seed, settings=settings)
+    return record_episode(TTCPlanner(reward_fn(model), settings), seed=seed, settings=settings)
 
 
 def _spearman(x: np.ndarray, y: np.ndarray) -> float:
@@ -121,11 +361,11 @@ def _spearman(x: np.ndarray, y: np.ndarray) -> float:
     return float(spearmanr(x, y).statistic)
 
 
-def reward_ranking(model: RewardNet, dataset: LatticeDataset) -> dict:
+def reward_ranking(model: RewardNet, dataset: TTCLatticeDataset) -> dict:
     """For each ranked feature: Spearman(feature, learned reward), Spearman(feature, env reward)
     over the live (non-padding) nodes of ``dataset``, and whether their signs agree."""
     if dataset.true_reward is None:
-        raise ValueError("reward_ranking needs the environment's reward (LatticeDataset.true_reward)")
+        raise ValueError("reward_ranking needs the environment's reward (TTCLatticeDataset.true_reward)")
     feats = dataset.node_features  # (N, S, F)
     learned = model.predict(np.transpose(feats, (0, 2, 1)))  # (N, S)
     live = ~dataset.terminal | (dataset.true_reward != 0)
@@ -143,7 +383,7 @@ def reward_ranking(model: RewardNet, dataset: LatticeDataset) -> dict:
     return out
 
 
-def partial_dependence(model: RewardNet, dataset: LatticeDataset, feature: str, grid: int = 11):
+def partial_dependence(model: RewardNet, dataset: TTCLatticeDataset, feature: str, grid: int = 11):
     """Mean learned reward over the dataset's nodes with ``feature`` set to each grid value
     (features are in [0, 1]): (values, mean reward)."""
     names = list(dataset.feature_names)
@@ -159,7 +399,7 @@ def partial_dependence(model: RewardNet, dataset: LatticeDataset, feature: str, 
     return values, np.array(means)
 
 
-def reward_feature_figure(model: RewardNet, dataset: LatticeDataset, features=("risk", "lane", "speed")):
+def reward_feature_figure(model: RewardNet, dataset: TTCLatticeDataset, features=("risk", "lane", "speed")):
     """A matplotlib figure: learned reward against each feature (partial dependence)."""
     from matplotlib.figure import Figure
 

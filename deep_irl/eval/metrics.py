@@ -47,10 +47,10 @@ def demo_nll(
     *,
     horizon: int | None = None,
     gamma: float | None = None,
-    **plan_kwargs,
+    reach_goal: bool = False,
 ) -> float:
     """Mean negative log-likelihood per demonstration (exact; nats)."""
-    ll = demo_log_likelihood(mdp, reward, demos, horizon=horizon, gamma=gamma, **plan_kwargs)
+    ll = demo_log_likelihood(mdp, reward, demos, horizon=horizon, gamma=gamma, reach_goal=reach_goal)
     return float(-ll.mean())
 
 
@@ -70,12 +70,12 @@ def modified_hausdorff(a: np.ndarray, b: np.ndarray) -> float:
 
 @torch.no_grad()
 def planned_paths(
-    mdp: MDPLike, reward: torch.Tensor, demos: Trajectories, horizon_factor: float = 2.0
+    mdp: MDPLike, reward: torch.Tensor, demos: Trajectories, search_factor: float = 2.0
 ) -> list[tuple[np.ndarray, bool]]:
     """For each demonstration on a goal map: the path the reward plans from its start to the goal.
 
     The planner is hard value iteration with the goals terminal and ``reach_goal`` (the best
-    path that reaches a goal within ceil(horizon_factor * L) steps, L the demonstration's length),
+    path that reaches a goal within ceil(search_factor * L) steps, L the demonstration's length),
     rolled out greedily. Deterministic grids only. Returns ((cells (L', 2), reached) per
     demonstration, in order); ``reached`` is False when no path reaches the goal in time.
     """
@@ -83,7 +83,7 @@ def planned_paths(
         raise ValueError("planned_paths needs a deterministic GridMDP")
     B, (H, W) = mdp.batch_size, mdp.state_shape
     S, A = H * W, mdp.n_actions
-    steps = torch.ceil(demos.lengths.double() * horizon_factor).long().clamp(min=2)
+    steps = torch.ceil(demos.lengths.double() * search_factor).long().clamp(min=2)
     T = int(steps.max())
     plan = value_iteration(mdp, reward.double(), horizon=T, reach_goal=True)
     greedy = plan.greedy.reshape(T, B, S)

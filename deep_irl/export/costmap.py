@@ -1,11 +1,11 @@
 """Cost maps from learned rewards: the convention, the files, a reader and a planner.
 
-Convention (docs/ros_maps.md):
+Convention (docs/nav2.md):
 
 * ``cost = floor + scale * (offset - reward)`` on passable cells, with ``offset`` the largest
   passable reward by default, ``scale = 1`` and ``floor = 0``: the best cell costs ``floor``
   and every cost is >= 0. Impassable cells cost ``inf``. :func:`reward_to_cost` returns the numbers
-  used. Since the planner (:func:`deep_irl.planning.least_cost_path`) sums the costs of the visited
+  used. Since the planner (:func:`deep_irl.planning.search.least_cost_path_on_costs`) sums the costs of the visited
   cells, a least-cost path maximises ``sum(reward - offset)`` along the path: the shift adds a
   per-step penalty of ``offset`` (plus ``floor / scale``) to the reward.
 * Files of a cost map ``STEM``: ``STEM.npy`` (float32 (H, W), row 0 = top of the map,
@@ -37,7 +37,7 @@ from deep_irl.io.ros_map import (
     read_map_yaml,
     world_to_cell,
 )
-from deep_irl.planning.paths import least_cost_path, path_cost
+from deep_irl.planning.search import least_cost_path_on_costs, path_cost
 
 COSTMAP_FORMAT = "deep_irl.costmap/1"
 LEVELS = 98  # passable costs -> occupancy values 0..LEVELS; 100 = impassable (Nav2 reads 99 as inscribed)
@@ -389,7 +389,7 @@ def plan_on_costmap(
 ) -> np.ndarray | None:
     """The least-cost path (L, 2) of (row, col) cells from ``start`` to ``goal`` (cells, or world
     (x, y) metres with ``world``), or None when the goal is unreachable. The path cost is the sum of
-    the visited cells' costs, start and goal included (:func:`deep_irl.planning.least_cost_path`);
+    the visited cells' costs, start and goal included (:func:`deep_irl.planning.search.least_cost_path_on_costs`);
     impassable (inf) cells are never entered and diagonals never cut corners."""
     if not isinstance(costmap, CostMap):
         costmap = CostMap(np.asarray(costmap, dtype=np.float64))
@@ -403,9 +403,7 @@ def plan_on_costmap(
         start, goal = cells
     start = (int(start[0]), int(start[1]))
     goal = (int(goal[0]), int(goal[1]))
-    passable = costmap.passable
-    cost = np.where(passable, costmap.cost, 0.0)
-    return least_cost_path(passable, cost, start, goal, connectivity)
+    return least_cost_path_on_costs(costmap.cost, start, goal, connectivity)
 
 
 def path_length(path: np.ndarray, resolution: float = 1.0) -> float:

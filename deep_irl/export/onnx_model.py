@@ -34,7 +34,7 @@ import torch
 import yaml
 from safetensors.torch import save_file
 
-from deep_irl.data import GridDataset, LatticeDataset
+from deep_irl.data import GridDataset, TTCLatticeDataset
 from deep_irl.files import atomic_write
 from deep_irl.rewards import RewardNet
 
@@ -65,7 +65,7 @@ def sha256(path: str | os.PathLike) -> str:
     return h.hexdigest()
 
 
-def feature_extraction(dataset: GridDataset | LatticeDataset) -> dict | None:
+def feature_extraction(dataset: GridDataset | TTCLatticeDataset) -> dict | None:
     """How the dataset's features were made from a map (ROS maps), or None (procedural worlds)."""
     meta = dataset.meta or {}
     if meta.get("source") != "ros_map":
@@ -84,7 +84,7 @@ def package_version() -> str:
 
 def build_card(
     model: RewardNet,
-    dataset: GridDataset | LatticeDataset,
+    dataset: GridDataset | TTCLatticeDataset,
     training: dict | None = None,
     provenance: dict | None = None,
     model_config: dict | None = None,
@@ -133,7 +133,7 @@ def build_card(
                 "offset": "max over passable cells of the map",
                 "scale": 1.0,
                 "floor": 0.0,
-                "note": "shifted so that costs are >= 0; the shift adds a per-step penalty (docs/ros_maps.md)",
+                "note": "shifted so that costs are >= 0; the shift adds a per-step penalty (docs/nav2.md)",
             }
         ),
         "map": {
@@ -154,7 +154,7 @@ def build_card(
 
 def export_model(
     model: RewardNet,
-    dataset: GridDataset | LatticeDataset,
+    dataset: GridDataset | TTCLatticeDataset,
     out_dir: str | os.PathLike,
     *,
     training: dict | None = None,

@@ -25,11 +25,11 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from deep_irl.data.lattice_search import least_cost_lattice_path, primitive_costs
 from deep_irl.data.worlds.navigation import segment_distance
 from deep_irl.io.ros_map import cell_to_world, world_to_cell
 from deep_irl.mdp import StateLatticeMDP
 from deep_irl.mdp.primitives import PrimitiveSet, wrap_angle
+from deep_irl.planning.search import least_cost_pose_path, primitive_costs
 
 POSE_TYPES = ("nav_msgs/msg/Odometry", "geometry_msgs/msg/PoseStamped")
 
@@ -170,7 +170,7 @@ def snap_to_lattice(
     )
     cell_cost = 0.05 + (d.reshape(H, W)) ** 2
     edge = primitive_costs(cell_cost, primitives, np.array([0.0, 0.5, 0.0]))
-    res_path = least_cost_lattice_path(mdp, 0, edge, start, goal)
+    res_path = least_cost_pose_path(mdp, 0, edge, start, goal)
     if res_path is None:
         raise BagError(
             f"{where}: no primitive sequence of {primitives.source} drives from the first to the last recorded "

@@ -25,7 +25,7 @@ from collections.abc import Sequence
 import torch
 import torch.nn.functional as F
 
-from deep_irl.mdp.moves import MOVES_4, MOVES_8, moves_for, valid_moves
+from deep_irl.mdp.moves import MOVES_4, MOVES_8, batched_mask, moves_for, valid_moves
 
 __all__ = ["MOVES_4", "MOVES_8", "GridMDP", "pad_maps"]
 
@@ -61,15 +61,7 @@ class GridMDP:
         slip: float = 0.0,
         goals: torch.Tensor | None = None,
     ) -> None:
-        passable = torch.as_tensor(passable)
-        if passable.dtype != torch.bool:
-            raise TypeError(f"GridMDP: passable must be a bool tensor, got {passable.dtype}")
-        if passable.ndim == 2:
-            passable = passable.unsqueeze(0)
-        if passable.ndim != 3:
-            raise ValueError(
-                f"GridMDP: passable must be (H, W) or (B, H, W), got shape {tuple(passable.shape)}"
-            )
+        passable = batched_mask(passable, "GridMDP")
         if connectivity not in (4, 8):
             raise ValueError(f"GridMDP: connectivity must be 4 or 8, got {connectivity}")
         if invalid not in INVALID_MODES:

@@ -112,3 +112,15 @@ def corner_free(passable: np.ndarray, r: int, c: int, dr: int, dc: int) -> bool:
     if dr == 0 or dc == 0:
         return True
     return bool(passable[r + dr, c] and passable[r, c + dc])
+
+
+def batched_mask(mask, who: str, what: str = "passable") -> torch.Tensor:
+    """A bool (H, W) or (B, H, W) map mask as (B, H, W); ``who`` names the caller in errors."""
+    mask = torch.as_tensor(mask)
+    if mask.dtype != torch.bool:
+        raise TypeError(f"{who}: {what} must be a bool tensor, got {mask.dtype}")
+    if mask.ndim == 2:
+        mask = mask.unsqueeze(0)
+    if mask.ndim != 3:
+        raise ValueError(f"{who}: {what} must be (H, W) or (B, H, W), got shape {tuple(mask.shape)}")
+    return mask

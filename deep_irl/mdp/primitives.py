@@ -30,6 +30,7 @@ from datetime import date
 
 import numpy as np
 
+from deep_irl.errors import SettingError
 from deep_irl.files import atomic_write
 
 FORMAT_VERSION = 1.0
@@ -379,7 +380,7 @@ def lattice_directions(n_headings: int) -> list[tuple[int, int]]:
     elif n_headings == 16:
         base = [(1, 0), (2, 1), (1, 1), (1, 2)]
     else:
-        raise ValueError(f"n_headings must be 8 or 16, got {n_headings}")
+        raise SettingError("headings", n_headings, "8 or 16")
     out = []
     for q in range(4):  # rotate by 90 degrees: (x, y) -> (-y, x)
         for x, y in base:
@@ -468,8 +469,9 @@ def generate_primitives(
     (and, with ``reverse_turns``, of the turns): the forward path mirrored through the start,
     driven backwards with the same heading change. Poses are sampled every half cell or closer. Motion model: ``ackermann`` (forward only)
     or ``reeds_shepp`` (with reverse)."""
-    if turning_radius <= 0 or grid_resolution <= 0:
-        raise ValueError("turning_radius and grid_resolution must be positive")
+    for name, v in (("turning_radius", turning_radius), ("grid_resolution", grid_resolution)):
+        if not v > 0:
+            raise SettingError(name, v, "a number > 0 (metres)")
     dirs = lattice_directions(n_headings)
     angles = np.array([math.atan2(y, x) for x, y in dirs])
     res = float(grid_resolution)
@@ -517,9 +519,12 @@ def generate_primitives(
                         if best is None or length < best[0] - 1e-9:
                             best = (length, sol)
                     if best is None:
-                        raise ValueError(
+                        raise SettingError(
+                            "search_cells",
+                            search_cells,
+                            "a larger search",
                             f"no lattice point within {search_cells} cells ends a turn {k} -> {k_end} with "
-                            f"radius >= {turning_radius} m; raise search_cells"
+                            f"radius >= {turning_radius} m",
                         )
                     radius, s0, s1 = best[1]
                     add(k, k_end, radius, s0, s1, delta, back)

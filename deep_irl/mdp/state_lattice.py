@@ -30,6 +30,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
+from deep_irl.mdp.moves import batched_mask
 from deep_irl.mdp.primitives import PrimitiveSet
 
 
@@ -57,15 +58,7 @@ class StateLatticeMDP:
         goal_cells: torch.Tensor | None = None,
         stay: bool = False,
     ) -> None:
-        passable = torch.as_tensor(passable)
-        if passable.dtype != torch.bool:
-            raise TypeError(f"StateLatticeMDP: passable must be a bool tensor, got {passable.dtype}")
-        if passable.ndim == 2:
-            passable = passable.unsqueeze(0)
-        if passable.ndim != 3:
-            raise ValueError(
-                f"StateLatticeMDP: passable must be (H, W) or (B, H, W), got {tuple(passable.shape)}"
-            )
+        passable = batched_mask(passable, "StateLatticeMDP")
         if not isinstance(primitives, PrimitiveSet) or len(primitives) == 0:
             raise TypeError("StateLatticeMDP: primitives must be a non-empty PrimitiveSet")
         B, H, W = passable.shape

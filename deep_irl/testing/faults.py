@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from deep_irl.data import GridDataset, LatticeDataset
+from deep_irl.data import GridDataset, TTCLatticeDataset
 
 # A training run as small as the app allows: the debug preset without images, training-set
 # metrics or TensorBoard (seconds).
@@ -58,7 +58,7 @@ def tiny_grid(**changes) -> GridDataset:
     return GridDataset(**args)
 
 
-def tiny_lattice(**changes) -> LatticeDataset:
+def tiny_lattice(**changes) -> TTCLatticeDataset:
     """Two 3-node lattices (node 2 terminal) with one decision each."""
     args = dict(
         node_features=np.random.default_rng(0).random((2, 3, 2)).astype(np.float32),
@@ -72,7 +72,7 @@ def tiny_lattice(**changes) -> LatticeDataset:
         true_reward=np.zeros((2, 3), dtype=np.float32),
     )
     args.update(changes)
-    return LatticeDataset(**args)
+    return TTCLatticeDataset(**args)
 
 
 def file_hashes(folder: str | Path) -> dict[str, str]:

@@ -32,13 +32,11 @@ def feature_expectations(batch: Batch, phi: torch.Tensor, visits: torch.Tensor) 
     return (phi * visits.unsqueeze(1)).flatten(2).sum(-1).mean(0)
 
 
-def _policy_visits(batch: Batch, reward: torch.Tensor, planner: str, plan_kwargs: dict) -> torch.Tensor:
-    if planner == "soft":
-        plan = soft_value_iteration(
-            batch.mdp, reward, horizon=batch.horizon, gamma=batch.gamma, **plan_kwargs
-        )
+def _policy_visits(batch: Batch, reward: torch.Tensor, policy: str) -> torch.Tensor:
+    if policy == "soft":
+        plan = soft_value_iteration(batch.mdp, reward, **batch.planner_args())
         return expected_visitation(plan, batch.starts)
-    if planner == "hard":
+    if policy == "hard":
         hard = value_iteration(batch.mdp, reward, horizon=batch.horizon, gamma=batch.gamma)
         A = batch.mdp.n_actions
         return policy_visitation(
@@ -49,7 +47,7 @@ def _policy_visits(batch: Batch, reward: torch.Tensor, planner: str, plan_kwargs
             batch.gamma,
             dtype=reward.dtype,
         )
-    raise ValueError(f"apprenticeship planner must be 'soft' or 'hard', got {planner!r}")
+    raise ValueError(f"apprenticeship policy must be 'soft' or 'hard', got {policy!r}")
 
 
 @torch.no_grad()
@@ -57,18 +55,17 @@ def apprenticeship_learning(
     model: LinearReward,
     problem: Problem,
     *,
-    planner: str = "soft",
+    policy: str = "soft",
     iterations: int = 30,
     tol: float = 1e-4,
     reward_norm: float = 1.0,
-    plan_kwargs: dict | None = None,
     log=None,
 ) -> list[dict]:
-    """Fit ``model``'s weights by the projection method on all maps of ``problem``; returns the
-    per-iteration history (margin t, feature-expectation gap)."""
+    """Fit ``model``'s weights by the projection method on all maps of ``problem`` (planned with
+    ``problem.planner``); returns the per-iteration history (margin t, feature-expectation gap).
+    ``policy``: ``"soft"`` (the MaxEnt policy of each reward) or ``"hard"`` (its greedy policy)."""
     if not isinstance(model, LinearReward) or model.n_outputs != 1:
         raise ValueError("apprenticeship learning fits a LinearReward with a state reward (n_outputs=1)")
-    kw = plan_kwargs or {}
     batch = problem.batch()
     phi = model.normalize(batch.features) * batch.mdp.state_mask.unsqueeze(1)
     mu_e = feature_expectations(batch, phi, batch.expert)
@@ -76,9 +73,7 @@ def apprenticeship_learning(
     def reward_of(w: torch.Tensor) -> torch.Tensor:
         return torch.einsum("c,bc...->b...", w, phi)
 
-    mu = feature_expectations(
-        batch, phi, _policy_visits(batch, reward_of(torch.zeros_like(mu_e)), planner, kw)
-    )
+    mu = feature_expectations(batch, phi, _policy_visits(batch, reward_of(torch.zeros_like(mu_e)), policy))
     mu_bar = mu
     w = mu_e - mu_bar
     best_w, best_gap = torch.zeros_like(w), float((mu - mu_e).norm())
@@ -88,7 +83,7 @@ def apprenticeship_learning(
         if t <= tol:
             break
         w_unit = w / t * reward_norm
-        mu = feature_expectations(batch, phi, _policy_visits(batch, reward_of(w_unit), planner, kw))
+        mu = feature_expectations(batch, phi, _policy_visits(batch, reward_of(w_unit), policy))
         step = mu - mu_bar
         denom = float(step @ step)
         if denom > 0:

@@ -13,7 +13,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from deep_irl.data import LatticeDataset
+from deep_irl.data import TTCLatticeDataset
 
 
 class ActionClassifier(nn.Module):
@@ -57,11 +57,11 @@ def classifier_inputs(
     return x.astype(np.float32), available[n, roots].astype(bool)
 
 
-def dataset_inputs(ds: LatticeDataset) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def dataset_inputs(ds: TTCLatticeDataset) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(inputs, availability, expert actions) of every decision of a lattice dataset."""
     if ds.actions is None:
         raise ValueError(
-            f"{ds.source}: behaviour cloning needs the decisions' actions (LatticeDataset.actions)"
+            f"{ds.source}: behaviour cloning needs the decisions' actions (TTCLatticeDataset.actions)"
         )
     m = np.asarray(ds.traj_map, dtype=np.int64)
     roots = np.array([int(t[0]) for t in ds.trajectories], dtype=np.int64)
@@ -71,7 +71,12 @@ def dataset_inputs(ds: LatticeDataset) -> tuple[np.ndarray, np.ndarray, np.ndarr
 
 
 def train_classifier(
-    ds: LatticeDataset, seed: int = 0, steps: int = 400, lr: float = 3e-3, hidden: int = 32, batch: int = 256
+    ds: TTCLatticeDataset,
+    seed: int = 0,
+    steps: int = 400,
+    lr: float = 3e-3,
+    hidden: int = 32,
+    batch: int = 256,
 ) -> ActionClassifier:
     """Fit an :class:`ActionClassifier` to the dataset's decisions (Adam, cross-entropy)."""
     x, av, y = dataset_inputs(ds)

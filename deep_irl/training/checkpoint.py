@@ -77,7 +77,7 @@ def save_checkpoint(
     if bad:
         raise CheckpointError(
             f"{path}: not saved: the model's weights {[b[len('model.') :] for b in bad][:5]} hold NaN/inf "
-            "(the run diverged); the previous checkpoint is kept. Lower optim.lr or set trainer.grad_clip."
+            "(the run diverged); the previous checkpoint is kept. Lower the learning rate or clip the gradient norm."
         )
     meta: dict[str, Any] = {"format": FORMAT, "step": step, "config": config or {}, "extra": extra or {}}
     if optimizer is not None:

@@ -26,7 +26,7 @@ import logging
 import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 import torch
@@ -46,7 +46,7 @@ SCHEDULES = ("constant", "cosine")
 
 @dataclass
 class FitSettings:
-    """How to fit (``deep_irl/conf/trainer/default.yaml`` documents each field)."""
+    """How to fit (``conf/trainer/default.yaml`` documents each field)."""
 
     steps: int
     batch_maps: int
@@ -59,7 +59,6 @@ class FitSettings:
     image_every: int = 0
     image_maps: int = 3
     checkpoint_every: int = 0
-    planner: dict = field(default_factory=dict)  # soft_value_iteration options (method, compile)
     lr: float | None = None  # the base learning rate the schedule scales (None: leave the optimiser's)
     lr_schedule: str = "constant"  # constant | cosine (to lr * lr_min_factor at the last step)
     lr_min_factor: float = 0.1
@@ -90,7 +89,10 @@ def validations_since(history: list, step: int | None) -> int:
 
 
 class TrainingDiverged(RuntimeError):
-    """The loss, the gradient or the weights became NaN/inf; the message names step, loss and lr."""
+    """The loss, the gradient or the weights became NaN/inf; the message names step, loss and lr.
+    ``settings``: the fit settings its fix names (the learning rate and the gradient clip)."""
+
+    settings = ("lr", "grad_clip")
 
     def __init__(self, message: str, step: int, loss: float, grad_norm: float, lr: float) -> None:
         super().__init__(message)
@@ -109,7 +111,7 @@ def check_finite_step(step: int, loss: float, grad_norm: float, optimizer: torch
     raise TrainingDiverged(
         f"training diverged at step {step}: loss {loss:.6g}, gradient norm {grad_norm:.6g}, learning rate "
         f"{lr:.6g}; stopped before the update (the weights of step {step - 1} are the last ones). "
-        "Lower optim.lr or set trainer.grad_clip.",
+        "Lower the learning rate or clip the gradient norm (grad_clip).",
         step,
         loss,
         grad_norm,
@@ -124,7 +126,7 @@ def check_finite_weights(step: int, model: torch.nn.Module, loss: float, optimiz
         lr = _learning_rate(optimizer)
         raise TrainingDiverged(
             f"training diverged at step {step}: the update made the weights {bad[:3]} NaN/inf (loss before "
-            f"the update {loss:.6g}, learning rate {lr:.6g}). Lower optim.lr or set trainer.grad_clip.",
+            f"the update {loss:.6g}, learning rate {lr:.6g}). Lower the learning rate or clip the gradient norm (grad_clip).",
             step,
             loss,
             float("nan"),
@@ -152,8 +154,7 @@ def objective_step(
             batch.starts,
             reduction="mean",
             return_details=True,
-            **batch.plan_kwargs,
-            **settings.planner,
+            **batch.planner_args(),
         )
         if batch.cut_starts is not None:
             # Demonstrations cut short: minus log Z from where each stops, so that their term is
@@ -165,8 +166,7 @@ def objective_step(
                 batch.cut_starts,
                 reduction="mean",
                 return_details=True,
-                **batch.plan_kwargs,
-                **settings.planner,
+                **batch.planner_args(),
             )
             loss = loss - cut_loss
             details["visitation"] = details["visitation"] - cut["visitation"]
@@ -181,8 +181,8 @@ def objective_step(
             visits = expected_visitation(plan, batch.starts).to(reward.dtype)
         details = {"plan": plan, "visitation": visits}
     else:  # the exact demonstration likelihood, by autograd through log-space soft VI
-        plan = soft_value_iteration(batch.mdp, reward, method="log", **batch.plan_kwargs)
-        ll = demo_log_likelihood(batch.mdp, reward, batch.demos, plan=plan, **batch.plan_kwargs)
+        plan = soft_value_iteration(batch.mdp, reward, method="log", **batch.planner_args(how=False))
+        ll = demo_log_likelihood(batch.mdp, reward, batch.demos, plan=plan, **batch.planner_args(how=False))
         w = batch.demos.weights(batch.size).to(ll.dtype)  # mean over each map's demonstrations
         loss = -(ll * w).sum() / batch.size
         with torch.no_grad():
@@ -255,7 +255,7 @@ def fit_maxent(
             lr = _learning_rate(optimizer)
             raise TrainingDiverged(
                 f"training diverged at step {step + 1}: the reward network's output is not finite ({e}); "
-                f"learning rate {lr:.6g}. Lower optim.lr or set trainer.grad_clip.",
+                f"learning rate {lr:.6g}. Lower the learning rate or clip the gradient norm (grad_clip).",
                 step + 1,
                 math.nan,
                 math.nan,
@@ -318,7 +318,7 @@ def fit_maxent(
             and settings.image_every
             and (step % int(settings.image_every) == 0 or last)
         ):
-            log_map_images(net, image_problem, int(settings.image_maps), logger, step, settings.planner)
+            log_map_images(net, image_problem, int(settings.image_maps), logger, step)
         if (
             checkpoint is not None
             and settings.checkpoint_every
@@ -350,14 +350,15 @@ def fit_maxent(
 
 
 @torch.no_grad()
-def log_map_images(model, problem: Problem, n: int, logger: Logger, step: int, planner: dict) -> None:
-    """Reward, value, expert and expected visitation maps of the first ``n`` maps with demonstrations."""
-    if logger.writer is None or problem.kind != "grid":
+def log_map_images(model, problem: Problem, n: int, logger: Logger, step: int) -> None:
+    """Reward, value, expert and expected visitation maps of the first ``n`` maps with
+    demonstrations (maps whose states are (H, W) cells)."""
+    if logger.writer is None or len(problem.mdp.state_shape) != 2:
         return
     maps = sorted(set(problem.demos.batch.tolist()))[:n]
     b = problem.batch(maps)
     reward = model(b.features)
-    plan = soft_value_iteration(b.mdp, reward, **b.plan_kwargs, **planner)
+    plan = soft_value_iteration(b.mdp, reward, **b.planner_args())
     D = expected_visitation(plan, b.starts)
     v0 = plan.state_values(0) if b.horizon is not None else plan.values
     v0 = v0.masked_fill(~torch.isfinite(v0), 0.0)

@@ -8,7 +8,7 @@ import zipfile
 import numpy as np
 import pytest
 
-from deep_irl.data import DatasetError, GridDataset, LatticeDataset, load_dataset
+from deep_irl.data import DatasetError, GridDataset, TTCLatticeDataset, load_dataset
 from deep_irl.testing.faults import (
     declare_shape,
     flip_member_byte,
@@ -187,7 +187,10 @@ def test_the_size_limit_is_checked_before_reading_and_can_be_raised(tmp_path):
         match="declares shape \\(2, 3, 5, 6\\) \\(720 bytes\\), more than the limit of 256 bytes",
     ) as e:
         load_dataset(path, max_array_bytes=256)
-    assert "max_array_bytes" in str(e.value) and "data.max_array_gb" in str(e.value)
+    assert "max_array_bytes" in str(e.value) and e.value.settings == ("max_array_gb",)
+    from deep_irl.app.commands import user_message
+
+    assert "data.max_array_gb" in user_message(e.value)  # the app names the config key
     assert load_dataset(path, max_array_bytes=1 << 20).n_maps == 2
 
 
@@ -206,6 +209,6 @@ def test_every_saved_file_reads_back_exactly(tmp_path):
     assert [len(a) for a in back.actions] == [6, 5, 8] and back.map_group.tolist() == [0, 1]
     lat = tiny_lattice(extras={"speed": np.array([1.0, 2.0])})
     lat.save(tmp_path / "l.npz")
-    assert LatticeDataset.load(tmp_path / "l.npz").extras["speed"].tolist() == [1.0, 2.0]
+    assert TTCLatticeDataset.load(tmp_path / "l.npz").extras["speed"].tolist() == [1.0, 2.0]
     with zipfile.ZipFile(tmp_path / "g.npz") as z:
         assert all(n.endswith(".npy") for n in z.namelist())

@@ -10,7 +10,7 @@ from safetensors.torch import load_file
 
 from deep_irl.data import Problem
 from deep_irl.mdp import GridMDP, TabularMDP
-from deep_irl.planning import soft_value_iteration
+from deep_irl.planning import PlannerSpec, soft_value_iteration
 from deep_irl.planning.checks import RewardError
 from deep_irl.rewards import CellMLP
 from deep_irl.testing.faults import TINY_RUN, file_hashes, tiny_grid, train_command
@@ -126,7 +126,7 @@ def test_fit_stops_at_the_first_non_finite_step_without_updating():
     """A model whose reward turns NaN at step 3: TrainingDiverged names step 3 and the learning
     rate; weights stay those of step 2, and no checkpoint is written at step 3."""
     ds = tiny_grid()
-    problem = Problem(ds, reach_goal=True, horizon_factor=1.5)
+    problem = Problem(ds, PlannerSpec(reach_goal=True, horizon_factor=1.5))
 
     class Breaks(CellMLP):
         calls = 0

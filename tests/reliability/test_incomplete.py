@@ -10,9 +10,10 @@ import pytest
 import torch
 from omegaconf import OmegaConf
 
-from deep_irl.app.common import apply_incomplete
 from deep_irl.data import DatasetError, Problem
-from deep_irl.eval.evaluate import evaluate
+from deep_irl.data.rules import apply_incomplete
+from deep_irl.eval.split_metrics import evaluate_split
+from deep_irl.planning import PlannerSpec
 from deep_irl.rewards import CellMLP
 from deep_irl.testing.faults import tiny_grid
 from deep_irl.training.loop import FitSettings, objective_step
@@ -85,7 +86,7 @@ def test_a_cut_demonstration_is_its_prefix_likelihood(keep, objective):
         trajectories=[full[:keep]],
         traj_map=[0],
     )
-    problem = Problem(ds, reach_goal=True, horizon_factor=1.0)
+    problem = Problem(ds, PlannerSpec(reach_goal=True, horizon_factor=1.0))
     b = problem.batch()
     assert b.cut_starts is not None and not bool(b.complete[0])
     r = -torch.tensor(np.random.default_rng(keep).random((1, 3, 4)) + 0.2)
@@ -107,7 +108,7 @@ def test_cut_demonstrations_on_the_shipped_maps_give_a_finite_loss_and_gradient(
         L = len(ds.trajectories[j])
         ds.trajectories[j] = ds.trajectories[j][: L // 2]
         ds.actions[j] = ds.actions[j][: L // 2]  # an action recorded at the cell it stops at too
-    problem = Problem(ds, reach_goal=True, horizon_factor=1.5)
+    problem = Problem(ds, PlannerSpec(reach_goal=True, horizon_factor=1.5))
     model = CellMLP(problem.n_channels, hidden=8, depth=1, output="negative")
     model.fit_normalization(problem.features, problem.mdp.state_mask)
     b = problem.batch()
@@ -120,7 +121,7 @@ def test_cut_demonstrations_on_the_shipped_maps_give_a_finite_loss_and_gradient(
         assert all(torch.isfinite(p.grad).all() for p in model.parameters())
         losses.append(loss.item())
     assert losses[0] == pytest.approx(losses[1], rel=1e-4)  # one objective, two ways to compute it
-    metrics = evaluate(model, problem, batch_size=8)
+    metrics = evaluate_split(model, problem, batch_size=8)
     assert math.isfinite(metrics["nll"]) and metrics["n_incomplete_demos"] == 2
 
 
@@ -173,13 +174,13 @@ def test_reach_goal_on_a_map_without_a_goal_is_a_clear_error():
         goals=goals, trajectories=[np.array([[0, 0], [0, 1]]), np.array([[4, 1], [4, 0]])], traj_map=[0, 1]
     )
     with pytest.raises(ValueError, match="map 0 .* has demonstrations and no goal cell"):
-        Problem(ds, reach_goal=True)
+        Problem(ds, PlannerSpec(reach_goal=True))
 
 
 def test_an_integer_horizon_too_short_for_a_cut_demonstration_is_a_clear_error():
     ds = cut(tiny_grid(), 2, 2)  # map 1: stops 7 moves before its goal
     with pytest.raises(
         ValueError,
-        match="trajectory 2 stops 7 moves before its goal and needs a horizon of 9 states, more than planner.horizon=8",
+        match="trajectory 2 stops 7 moves before its goal and needs a horizon of 9 states, more than horizon=8",
     ):
-        Problem(ds, horizon=8, reach_goal=True)
+        Problem(ds, PlannerSpec(horizon=8, reach_goal=True))

@@ -5,7 +5,7 @@
 * :func:`make_navigation` -- procedural outdoor maps with a hidden traversal cost and least-cost
   expert paths to a goal.
 * :func:`make_car_lattice` -- the same terrain driven by a car on a (x, y, heading) state lattice
-  (a :class:`~deep_irl.data.lattice_paths.LatticePathDataset`).
+  (a :class:`~deep_irl.data.pose_lattice.PoseLatticeDataset`).
 
 Each module also exposes the pure feature and reward functions, so hand-built maps can be checked.
 """

@@ -14,8 +14,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from deep_irl.data.dataset import GridDataset
-from deep_irl.data.experts import WORLD_GAMMA, WORLD_SLIP, expert_dataset
+from deep_irl.data.experts import ExpertWorld, expert_dataset
+from deep_irl.data.grid import GridDataset
 
 OFFSETS: tuple[tuple[int, int], ...] = tuple((dr, dc) for dr in (-1, 0, 1) for dc in (-1, 0, 1))
 
@@ -46,45 +46,17 @@ def binaryworld_reward(features: np.ndarray) -> np.ndarray:
     return np.select([n_blue == 4, n_blue == 5], [1.0, -1.0], 0.0).astype(np.float32)
 
 
-def make_binaryworld(
-    n_maps: int = 16,
-    size: int = 32,
-    demos_per_map: int = 128,
-    demo_length: int = 8,
-    seed: int = 0,
-    *,
-    p_blue: float = 0.5,
-    slip: float = WORLD_SLIP,
-    gamma: float = WORLD_GAMMA,
-) -> GridDataset:
-    """``n_maps`` random BinaryWorld maps with their true reward and greedy-expert demonstrations."""
-    rng = np.random.default_rng(seed)
-    features = np.stack([binaryworld_features(sample_colours(size, rng, p_blue)) for _ in range(n_maps)])
-    reward = binaryworld_reward(features)
-    meta = {
-        "generator": "binaryworld",
-        "reference": "Wulfmeier, Ondruska, Posner 2015 (Maximum Entropy Deep IRL), BinaryWorld",
-        "seed": int(seed),
-        "gamma": float(gamma),
-        "parameters": {
-            "n_maps": n_maps,
-            "size": size,
-            "demos_per_map": demos_per_map,
-            "demo_length": demo_length,
-            "p_blue": p_blue,
-            "slip": slip,
-        },
-        "expert": "greedy policy of discounted hard value iteration under true_reward, rolled out with slip",
-    }
-    return expert_dataset(
-        features,
-        binaryworld_feature_names(),
-        reward,
-        demos_per_map=demos_per_map,
-        demo_length=demo_length,
-        gamma=gamma,
-        slip=slip,
-        rng=rng,
-        meta=meta,
-        feature_units=["1"] * 9,
+def make_binaryworld(world: ExpertWorld = ExpertWorld(), *, p_blue: float = 0.5) -> GridDataset:
+    """``world.n_maps`` random BinaryWorld maps with their true reward and greedy-expert
+    demonstrations."""
+    rng = np.random.default_rng(world.seed)
+    features = np.stack(
+        [binaryworld_features(sample_colours(world.size, rng, p_blue)) for _ in range(world.n_maps)]
     )
+    reward = binaryworld_reward(features)
+    meta = world.meta(
+        "binaryworld",
+        "Wulfmeier, Ondruska, Posner 2015 (Maximum Entropy Deep IRL), BinaryWorld",
+        p_blue=p_blue,
+    )
+    return expert_dataset(features, binaryworld_feature_names(), reward, world, rng, meta, ["1"] * 9)

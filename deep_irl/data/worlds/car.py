@@ -4,7 +4,7 @@ Maps are the navigation world's procedural terrain (:func:`~deep_irl.data.worlds
 generate_terrain`, same features and hidden cell cost, docs/worlds.md). The car drives deep-irl's
 own primitives (:func:`car_primitives`: 16 headings, minimum turning radius 1 m at 0.5 m cells,
 straights and +-1-heading arcs, and their reverse copies: 6 per heading). The hidden cost of a
-primitive p from pose s (:func:`~deep_irl.data.lattice_search.primitive_costs`) is
+primitive p from pose s (:func:`~deep_irl.planning.search.primitive_costs`) is
 
     len(p) * mean true cell cost over its swept cells + w_true . (turn, reverse, |heading change|)
 
@@ -22,20 +22,21 @@ from dataclasses import asdict, dataclass
 import numpy as np
 import torch
 
-from deep_irl.data.lattice_paths import LatticePathDataset
-from deep_irl.data.lattice_search import least_cost_lattice_path, pose_graph, primitive_costs
+from deep_irl.data.pose_lattice import PoseLatticeDataset
 from deep_irl.data.worlds.navigation import (
     BUILDING,
-    FEATURE_NAMES,
-    FEATURE_UNITS,
+    TERRAIN_PARAMETERS,
     WATER,
     NavigationCost,
     generate_terrain,
     navigation_cost,
     navigation_features,
+    terrain_fields,
+    terrain_meta,
 )
 from deep_irl.mdp import StateLatticeMDP
 from deep_irl.mdp.primitives import PrimitiveSet, generate_primitives
+from deep_irl.planning.search import least_cost_pose_path, pose_graph, primitive_costs
 
 
 @dataclass(frozen=True)
@@ -68,7 +69,7 @@ def make_car_lattice(
     cost: NavigationCost | None = None,
     penalties: CarPenalties = CarPenalties(),
     primitives: PrimitiveSet | None = None,
-) -> LatticePathDataset:
+) -> PoseLatticeDataset:
     """``n_terrains * goals_per_terrain`` (terrain, goal cell) maps with least-cost car paths."""
     cost = cost or NavigationCost()
     rng = np.random.default_rng(seed)
@@ -108,7 +109,7 @@ def make_car_lattice(
                 if len(found) == want:
                     break
                 k, r, cc = (int(v) for v in starts[i])
-                res = least_cost_lattice_path(mdp, 0, edge, (k * size + r) * size + cc, gmask, graph=graph)
+                res = least_cost_pose_path(mdp, 0, edge, (k * size + r) * size + cc, gmask, graph=graph)
                 if res is None:
                     continue
                 states, acts, _ = res
@@ -128,36 +129,19 @@ def make_car_lattice(
                 paths.append(p)
                 traj_map.append(m)
             made += 1
-    meta = {
-        "generator": "car_lattice",
-        "seed": int(seed),
-        "gamma": 1.0,
-        "objective": "least-cost primitive sequence to the goal cell under the true lattice cost",
-        "parameters": {
-            "n_terrains": n_terrains,
-            "size": size,
-            "goals_per_terrain": goals_per_terrain,
-            "paths_per_goal": list(paths_per_goal),
-            "cell_size": cell_size,
-            "min_separation_m": min_separation_m,
-            "clip_m": clip_m,
-        },
-        "cost": asdict(cost),
-        "penalties": asdict(penalties),
-    }
-    n = len(features)
-    return LatticePathDataset(
-        features=features,
-        passable=passable,
-        feature_names=list(FEATURE_NAMES),
+    meta = terrain_meta(
+        "car_lattice",
+        seed,
+        "least-cost primitive sequence to the goal cell under the true lattice cost",
+        cost,
+        **{k: v for k, v in locals().items() if k in TERRAIN_PARAMETERS},
+    )
+    meta["penalties"] = asdict(penalties)
+    return PoseLatticeDataset(
+        **terrain_fields(features, passable, traj_map, group, cell_size, meta),
         primitives=prims,
         paths=paths,
-        traj_map=np.asarray(traj_map, dtype=np.int64),
         goal_cells=goals,
         true_cell_cost=costs,
         true_weights=w_true,
-        cell_size=np.full(n, cell_size),
-        feature_units=list(FEATURE_UNITS),
-        map_group=np.asarray(group, dtype=np.int64),
-        meta=meta,
     )

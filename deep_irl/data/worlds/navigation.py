@@ -45,7 +45,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 from scipy.ndimage import distance_transform_edt, gaussian_filter, label
 
-from deep_irl.data.dataset import GridDataset
+from deep_irl.data.grid import GridDataset
 from deep_irl.mdp import MOVES_8
 from deep_irl.planning import least_cost_path
 
@@ -229,6 +229,40 @@ def expert_path(passable: np.ndarray, cost: np.ndarray, start: Sequence[int], go
     return path
 
 
+#: the generator arguments a terrain dataset records (``meta.parameters``)
+TERRAIN_PARAMETERS = (
+    "n_terrains", "size", "goals_per_terrain", "paths_per_goal", "cell_size", "min_separation_m", "clip_m",
+)  # fmt: skip
+
+
+def terrain_meta(generator: str, seed: int, objective: str, cost: NavigationCost, **parameters) -> dict:
+    """The provenance of a dataset made on generated terrains (navigation and car worlds)."""
+    params = {k: list(v) if isinstance(v, tuple) else v for k, v in parameters.items()}
+    return {
+        "generator": generator,
+        "seed": int(seed),
+        "gamma": 1.0,
+        "objective": objective,
+        "parameters": params,
+        "cost": asdict(cost),
+    }
+
+
+def terrain_fields(features, passable, traj_map, terrain_of_map, cell_size: float, meta: dict) -> dict:
+    """The dataset arguments the terrain worlds share (navigation grid, car pose lattice)."""
+    n = len(features)
+    return {
+        "features": features,
+        "passable": passable,
+        "feature_names": list(FEATURE_NAMES),
+        "traj_map": np.asarray(traj_map, dtype=np.int64),
+        "cell_size": np.full(n, cell_size),
+        "feature_units": list(FEATURE_UNITS),
+        "map_group": np.asarray(terrain_of_map, dtype=np.int64),
+        "meta": meta,
+    }
+
+
 def make_navigation(
     n_terrains: int = 25,
     size: int = 32,
@@ -271,39 +305,22 @@ def make_navigation(
                 trajs.append(path.astype(np.int64))
                 actions.append(path_actions(path))
                 traj_map.append(m)
-    meta = {
-        "generator": "navigation",
-        "seed": int(seed),
-        "gamma": 1.0,
-        "objective": "undiscounted return to the goal (terminal); expert = least_cost_path under cost",
-        "parameters": {
-            "n_terrains": n_terrains,
-            "size": size,
-            "goals_per_terrain": goals_per_terrain,
-            "paths_per_goal": list(paths_per_goal),
-            "cell_size": cell_size,
-            "min_separation_m": min_separation_m,
-            "clip_m": clip_m,
-        },
-        "cost": asdict(cost),
-        "terrain_names": list(TERRAIN_NAMES),
-    }
-    n = len(features)
+    meta = terrain_meta(
+        "navigation",
+        seed,
+        "undiscounted return to the goal (terminal); expert = least_cost_path under cost",
+        cost,
+        **{k: v for k, v in locals().items() if k in TERRAIN_PARAMETERS},
+    )
+    meta["terrain_names"] = list(TERRAIN_NAMES)
     return GridDataset(
-        features=features,
-        passable=passable,
-        feature_names=list(FEATURE_NAMES),
+        **terrain_fields(features, passable, traj_map, terrain_of_map, cell_size, meta),
         trajectories=trajs,
-        traj_map=np.asarray(traj_map, dtype=np.int64),
         actions=actions,
         goals=goals,
         true_reward=rewards,
-        cell_size=np.full(n, cell_size),
-        origin=np.zeros((n, 2)),
+        origin=np.zeros((len(features), 2)),
         connectivity=CONNECTIVITY,
         invalid="mask",
         slip=0.0,
-        feature_units=list(FEATURE_UNITS),
-        map_group=np.asarray(terrain_of_map, dtype=np.int64),
-        meta=meta,
     )

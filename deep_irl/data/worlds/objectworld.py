@@ -23,8 +23,8 @@ from __future__ import annotations
 import numpy as np
 from scipy.ndimage import distance_transform_edt
 
-from deep_irl.data.dataset import GridDataset
-from deep_irl.data.experts import WORLD_GAMMA, WORLD_SLIP, expert_dataset
+from deep_irl.data.experts import ExpertWorld, expert_dataset
+from deep_irl.data.grid import GridDataset
 
 INNER_RADIUS = 3.0
 OUTER_RADIUS = 2.0
@@ -94,55 +94,28 @@ def objectworld_reward(
 
 
 def make_objectworld(
-    n_maps: int = 16,
-    size: int = 32,
-    demos_per_map: int = 128,
-    demo_length: int = 8,
-    seed: int = 0,
-    *,
-    p_object: float = 0.05,
-    n_colours: int = 2,
-    slip: float = WORLD_SLIP,
-    gamma: float = WORLD_GAMMA,
+    world: ExpertWorld = ExpertWorld(), *, p_object: float = 0.05, n_colours: int = 2
 ) -> GridDataset:
-    """``n_maps`` random ObjectWorld maps with their true reward and greedy-expert demonstrations."""
+    """``world.n_maps`` random ObjectWorld maps with their true reward and greedy-expert
+    demonstrations."""
     if n_colours < 2:
         raise ValueError(
             "make_objectworld: the reward needs inner colour 0 and outer colour 1 (n_colours >= 2)"
         )
-    rng = np.random.default_rng(seed)
-    object_lists = [sample_objects(size, rng, p_object, n_colours) for _ in range(n_maps)]
+    size = world.size
+    rng = np.random.default_rng(world.seed)
+    object_lists = [sample_objects(size, rng, p_object, n_colours) for _ in range(world.n_maps)]
     features = np.stack([objectworld_features(o, (size, size), n_colours) for o in object_lists])
     reward = objectworld_reward(features, n_colours)
-    meta = {
-        "generator": "objectworld",
-        "reference": "Levine, Popovic, Koltun 2011 (GPIRL), ObjectWorld",
-        "seed": int(seed),
-        "gamma": float(gamma),
-        "parameters": {
-            "n_maps": n_maps,
-            "size": size,
-            "demos_per_map": demos_per_map,
-            "demo_length": demo_length,
-            "p_object": p_object,
-            "n_colours": n_colours,
-            "slip": slip,
-            "inner_radius": INNER_RADIUS,
-            "outer_radius": OUTER_RADIUS,
-            "distance_cap": distance_cap((size, size)),
-        },
-        "n_objects": [int(len(o)) for o in object_lists],
-        "expert": "greedy policy of discounted hard value iteration under true_reward, rolled out with slip",
-    }
-    return expert_dataset(
-        features,
-        objectworld_feature_names(n_colours),
-        reward,
-        demos_per_map=demos_per_map,
-        demo_length=demo_length,
-        gamma=gamma,
-        slip=slip,
-        rng=rng,
-        meta=meta,
-        feature_units=["cell"] * (2 * n_colours),
+    meta = world.meta(
+        "objectworld",
+        "Levine, Popovic, Koltun 2011 (GPIRL), ObjectWorld",
+        p_object=p_object,
+        n_colours=n_colours,
+        inner_radius=INNER_RADIUS,
+        outer_radius=OUTER_RADIUS,
+        distance_cap=distance_cap((size, size)),
     )
+    meta["n_objects"] = [int(len(o)) for o in object_lists]
+    names = objectworld_feature_names(n_colours)
+    return expert_dataset(features, names, reward, world, rng, meta, ["cell"] * (2 * n_colours))

@@ -1,4 +1,4 @@
-# deep-irl-costmap: map features -> a cost map with an exported model (docs/ros_maps.md).
+# deep-irl-costmap: map features -> a cost map with an exported model (docs/nav2.md).
 # Paths are relative to the current directory; pkg://datasets/<name>.npz names a shipped dataset.
 defaults:
   - override hydra/job_logging: stdout   # console only: no log file in the current directory

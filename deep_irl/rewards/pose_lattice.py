@@ -24,7 +24,7 @@ from deep_irl.mdp.primitives import FEATURE_NAMES, PrimitiveSet
 from deep_irl.rewards.nets import MODELS, RewardNet
 
 
-class LatticeReward(nn.Module):
+class PoseLatticeReward(nn.Module):
     """Cell features (B, C, H, W) -> state-action rewards (B, A, K, H, W) on the pose lattice.
 
     Args:
@@ -107,7 +107,9 @@ class LatticeReward(nn.Module):
 
     def forward(self, features: torch.Tensor) -> torch.Tensor:
         if features.ndim != 4:
-            raise ValueError(f"LatticeReward needs grid features (B, C, H, W), got {tuple(features.shape)}")
+            raise ValueError(
+                f"PoseLatticeReward needs grid features (B, C, H, W), got {tuple(features.shape)}"
+            )
         cost = self.cell_cost(features)
         B, H, W = cost.shape
         m = self.kernel.shape[-1] // 2

@@ -1,4 +1,6 @@
-# Soft value iteration settings (docs/mdp.md).
+# Every planner setting of a run: one deep_irl.planning.PlannerSpec, validated when it is made
+# (docs/mdp.md).
+_target_: deep_irl.planning.PlannerSpec
 horizon: demos     # demos: finite, T = longest demonstration of the batch (each enters at T - L);
                    # an int T; or null: discounted with gamma < 1
 gamma: null        # null: 1.0 with a finite horizon

@@ -13,7 +13,7 @@ max_steps: null           # cap on decisions per episode; null: the env's durati
 episodes: 20
 seed: 0                   # episode k is env.reset(seed=seed + k)
 keep_crashed: false       # false: drop crashed episodes; true: keep them (extras.crashed flags them)
-output: deep_irl/datasets/highway.npz  # relative to the current directory (the shipped file, from a checkout)
+output: data/highway.npz  # relative to the current directory (the shipped file, from a checkout)
 
 hydra:
   run:

@@ -2,7 +2,7 @@
 # Deep MaxEnt IRL on a kinematic state lattice: a car's cell cost and primitive penalties from its paths.
 defaults:
   - override /data: car_lattice
-  - override /model: lattice
+  - override /model: pose_lattice
 experiment_name: car_lattice
 planner:
   reach_goal: true     # the MaxEnt distribution over primitive sequences that reach the goal cell

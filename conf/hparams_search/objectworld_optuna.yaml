@@ -3,7 +3,7 @@
 #   deep-irl-train hparams_search=objectworld_optuna
 #   deep-irl-train hparams_search=objectworld_optuna hydra/launcher=joblib \
 #       hydra.sweeper.n_jobs=4 hydra.launcher.n_jobs=4
-# Needs the `sweeps` extra (pip install -e '.[sweeps]'). See docs/sweeps.md.
+# Needs the `sweeps` extra (pip install -e '.[sweeps]'). See docs/training.md (Sweeps).
 defaults:
   - override /experiment: objectworld
   - override /hydra/sweeper: optuna

@@ -8,7 +8,7 @@ sweep:
 job:
   chdir: false
 # After every multirun (-m; any launcher or sweeper): summary.md and summary.json in the sweep dir,
-# one row per job with its overrides and metrics (deep_irl/app/sweeps.py, docs/sweeps.md).
+# one row per job with its overrides and metrics (deep_irl/app/sweeps.py, docs/training.md (Sweeps)).
 callbacks:
   sweep_summary:
     _target_: deep_irl.app.sweeps.SweepSummary

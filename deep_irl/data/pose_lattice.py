@@ -1,16 +1,17 @@
-"""Lattice-path datasets (``kind = "lattice_paths"``): car-like demonstrations on grid maps.
+"""Pose-lattice datasets (file kind ``lattice_paths``): a car's demonstrations on grid maps.
 
-A :class:`LatticePathDataset` holds N maps (cell features (C, H, W), passable, goal cells or goal
+A :class:`PoseLatticeDataset` holds N maps (cell features (C, H, W), passable, goal cells or goal
 poses, optionally the hidden true cell cost and true primitive penalties) and the primitive set
 (the file's JSON and its SHA-256 travel inside the dataset). A demonstration is a sequence of
 poses with the primitive taken at each: (L, 4) int rows (heading, row, col, action), the last
 action -1. Loading validates every step: a step must be an *available* primitive from the previous
 pose (all its swept cells on the map and passable) that leads to the next pose, and no pose may be
-a dead end (docs/car_lattice.md). Same versioned ``.npz`` conventions as :mod:`deep_irl.data.dataset`.
+a dead end (docs/car_lattice.md). Same versioned ``.npz`` conventions as :mod:`deep_irl.data.base`.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 from collections.abc import Sequence
@@ -19,20 +20,18 @@ from dataclasses import dataclass, field
 import numpy as np
 import torch
 
-from deep_irl.data.archive import Archive
-from deep_irl.data.dataset import (
-    FORMAT_VERSION,
-    KINDS,
-    DatasetError,
-    GridDataset,
-    _check_header,
-    _checked,
-    _grid_array,
-    _group_split,
-    _json_dumps,
-    _unpack,
-    atomic_savez,
+from deep_irl.data.archive import Archive, DatasetError
+from deep_irl.data.base import (
+    Dataset,
+    Selection,
+    index_array,
+    map_arrays,
+    pack,
+    per_cell,
+    register,
+    write_npz,
 )
+from deep_irl.data.grid import GridDataset
 from deep_irl.mdp import MOVES_8, StateLatticeMDP, pad_maps
 from deep_irl.mdp.primitives import FEATURE_NAMES, PrimitiveError, PrimitiveSet, parse_primitives
 from deep_irl.planning import Trajectories
@@ -45,8 +44,9 @@ PATH_KEYS = {
 }  # fmt: skip
 
 
+@register
 @dataclass
-class LatticePathDataset:
+class PoseLatticeDataset(Dataset):
     """Grid maps with car-like (pose, primitive) demonstrations.
 
     Attributes:
@@ -85,9 +85,9 @@ class LatticePathDataset:
 
     def __post_init__(self) -> None:
         n = len(self.features)
-        self.traj_map = np.asarray(self.traj_map, dtype=np.int64).reshape(-1)
+        self.traj_map = index_array(self.traj_map, "traj_map", self.source)
         if self.map_group is not None:
-            self.map_group = np.asarray(self.map_group, dtype=np.int64).reshape(-1)
+            self.map_group = index_array(self.map_group, "map_group", self.source)
         self.cell_size = np.asarray(
             np.full(n, self.primitives.grid_resolution) if self.cell_size is None else self.cell_size,
             dtype=np.float64,
@@ -107,21 +107,21 @@ class LatticePathDataset:
 
     def __repr__(self) -> str:
         return (
-            f"LatticePathDataset({self.source!r}: {self.n_maps} maps, {len(self)} paths, "
+            f"PoseLatticeDataset({self.source!r}: {self.n_maps} maps, {len(self)} paths, "
             f"{self.primitives.n_headings} headings, {len(self.primitives)} primitives)"
         )
+
+    def cell_sizes(self) -> np.ndarray:
+        return np.asarray(self.cell_size, dtype=np.float64)
 
     @property
     def model_kwargs(self) -> dict:
         """What a lattice reward needs besides the channel count (the app passes it on)."""
         return {"primitives": self.primitives, "stay": self.stay}
 
-    def _fail(self, what: str, fix: str) -> None:
-        raise DatasetError(f"{self.source}: {what}. {fix}")
-
     # ------------------------------------------------------------------ validation
     def validate(self) -> None:
-        n, C = self.n_maps, len(self.feature_names)
+        n = self.n_maps
         K = self.primitives.n_headings
         if n == 0:
             self._fail("the dataset holds no maps", "Add at least one map.")
@@ -137,19 +137,10 @@ class LatticePathDataset:
             )
         if self.origin.shape != (n, 2):
             self._fail("origin must be (N, 2) metres", "Give each map's lower-left corner.")
+        self._check_feature_names(self.feature_units)
         for i in range(n):
-            f, p = self.features[i], self.passable[i]
-            if (
-                not isinstance(f, np.ndarray)
-                or f.ndim != 3
-                or f.shape[0] != C
-                or not np.issubdtype(f.dtype, np.floating)
-            ):
-                self._fail(f"map {i}: features must be float ({C}, H, W)", "Store features channel-first.")
-            if not np.all(np.isfinite(f)):
-                self._fail(f"map {i}: features hold NaN/inf", "Replace them before saving.")
-            if not isinstance(p, np.ndarray) or p.dtype != bool or p.shape != f.shape[1:]:
-                self._fail(f"map {i}: passable must be bool {f.shape[1:]}", "Give a mask of the map's size.")
+            p = self.passable[i]
+            self._check_map(i, self.features[i], p)
             for name, arrs, shape in (
                 ("goal_cells", self.goal_cells, p.shape),
                 ("goal_poses", self.goal_poses, (K, *p.shape)),
@@ -220,36 +211,17 @@ class LatticePathDataset:
         del K_, Hp, Wp
 
     # ------------------------------------------------------------------ subsets
-    def subset(self, map_indices: Sequence[int]) -> LatticePathDataset:
-        idx = [int(i) for i in map_indices]
-        new = {m: k for k, m in enumerate(idx)}
-        keep = [j for j in range(len(self)) if int(self.traj_map[j]) in new]
-        pick = lambda xs: None if xs is None else [xs[i] for i in idx]  # noqa: E731
-        return LatticePathDataset(
-            features=[self.features[i] for i in idx],
-            passable=[self.passable[i] for i in idx],
-            feature_names=list(self.feature_names),
-            primitives=self.primitives,
-            paths=[self.paths[j] for j in keep],
-            traj_map=np.array([new[int(self.traj_map[j])] for j in keep], dtype=np.int64),
-            goal_cells=pick(self.goal_cells),
-            goal_poses=pick(self.goal_poses),
-            true_cell_cost=pick(self.true_cell_cost),
-            true_weights=self.true_weights,
-            cell_size=self.cell_size[idx],
-            origin=self.origin[idx],
-            stay=self.stay,
-            feature_units=self.feature_units,
-            map_group=None if self.map_group is None else self.map_group[idx],
-            meta=dict(self.meta),
-            source=self.source,
+    def subset(self, map_indices: Sequence[int]) -> PoseLatticeDataset:
+        """The maps ``map_indices`` (in that order) and their paths, re-indexed."""
+        sel = Selection.of(self.traj_map, map_indices)
+        return dataclasses.replace(
+            self,
+            **self._map_subset(sel),
+            paths=sel.per_demo(self.paths),
+            goal_cells=sel.per_map(self.goal_cells),
+            goal_poses=sel.per_map(self.goal_poses),
+            true_cell_cost=sel.per_map(self.true_cell_cost),
         )
-
-    def split(
-        self, fractions: Sequence[float] = (0.7, 0.15, 0.15), seed: int = 0
-    ) -> tuple[LatticePathDataset, ...]:
-        """Split by map (or by ``map_group``), as :meth:`GridDataset.split`."""
-        return tuple(self.subset(ix) for ix in _group_split(self.n_maps, self.map_group, fractions, seed))
 
     # ------------------------------------------------------------------ planner tensors
     def mdp(
@@ -291,72 +263,33 @@ class LatticePathDataset:
     # ------------------------------------------------------------------ disk
     def save(self, path: str | os.PathLike) -> None:
         """Write the dataset to ``path`` (.npz) atomically."""
-        shapes = np.array([p.shape for p in self.passable], dtype=np.int64)
         arrays = {
-            "format_version": np.array(FORMAT_VERSION),
-            "kind": np.array(KIND),
-            "feature_names": np.array(self.feature_names, dtype=str),
-            "map_shape": shapes,
-            "features": pad_maps(
-                [torch.from_numpy(f.astype(np.float32)) for f in self.features], 0.0
-            ).numpy(),
-            "passable": pad_maps([torch.from_numpy(p) for p in self.passable]).numpy(),
+            **map_arrays(self, self.features, self.passable),
             "primitives_json": np.array(self.primitives.dumps()),
             "primitives_sha256": np.array(self.primitives.sha256),
-            "cell_size": self.cell_size,
-            "origin": self.origin,
             "stay": np.array(self.stay),
             "traj_map": self.traj_map,
-            "traj_offsets": np.cumsum([0] + [len(t) for t in self.paths]).astype(np.int64),
+            "traj_offsets": pack(self.paths)[0],
             "traj_steps": np.concatenate(self.paths).astype(np.int64),
-            "meta_json": np.array(_json_dumps(self.meta)),
         }
         for name in ("goal_cells", "goal_poses", "true_cell_cost"):
-            arrs = getattr(self, name)
-            if arrs is not None:
-                t = [torch.from_numpy(np.asarray(a)) for a in arrs]
-                arrays[name] = pad_maps(t, False if t[0].dtype == torch.bool else 0.0).numpy()
+            arr = per_cell(getattr(self, name))
+            if arr is not None:
+                arrays[name] = arr
         if self.true_weights is not None:
             arrays["true_weights"] = self.true_weights
-        if self.feature_units is not None:
-            arrays["feature_units"] = np.array(self.feature_units, dtype=str)
-        if self.map_group is not None:
-            arrays["map_group"] = self.map_group
-        atomic_savez(path, arrays)
+        write_npz(path, KIND, self.meta, arrays)
 
     @classmethod
-    def load(cls, path: str | os.PathLike, max_array_bytes: int | None = None) -> LatticePathDataset:
+    def load(cls, path: str | os.PathLike, max_array_bytes: int | None = None) -> PoseLatticeDataset:
         """Read and validate a dataset written by :meth:`save`: every array's dtype kind, shape and
         range (before its data is read where the header tells), the embedded primitive file, then
         every step (:meth:`validate`)."""
         with Archive(path, max_array_bytes) as a:
             name = a.path
-            _check_header(a, KIND, PATH_KEYS)
-            names = a.strings("feature_names")
-            C = len(names)
-            shapes = a.array("map_shape", "iu", ndim=2, fix="Give (H, W) of each map as integers.")
-            n = len(shapes)
-            if shapes.shape[1:] != (2,):
-                a.fail(f"map_shape has shape {shapes.shape}, expected (N, 2)", "Give (H, W) of each map.")
-            feats = a.array("features", "f", ndim=4, fix="Store features as float32 (N, C, H, W).")
-            if feats.shape[:2] != (n, C):
-                a.fail(
-                    f"features have shape {feats.shape}, expected ({n}, {C}, H, W) for {n} maps of {C} "
-                    f"channels {names}",
-                    "Store one (C, H, W) block per map, channels in feature_names order.",
-                )
-            H, W = feats.shape[2:]
-            bad = np.flatnonzero(
-                (shapes[:, 0] < 1) | (shapes[:, 0] > H) | (shapes[:, 1] < 1) | (shapes[:, 1] > W)
-            )
-            if bad.size:
-                i = int(bad[0])
-                a.fail(
-                    f"map_shape[{i}] = {tuple(int(x) for x in shapes[i])} is outside 1..{H} x 1..{W} "
-                    "(the padded arrays' size)",
-                    "Give each map's true (H, W).",
-                )
-            pas = _grid_array(a, "passable", "b", (n, H, W))
+            a.check_header(KIND, PATH_KEYS)
+            maps = a.map_stack()
+            fields = maps.fields()
             a.require("primitives_json", " (the motion primitives the paths are made of)")
             text = a.scalar("primitives_json", "US")
             try:
@@ -368,14 +301,10 @@ class LatticePathDataset:
             if "primitives_sha256" in a:
                 prims.sha256 = str(a.scalar("primitives_sha256", "US"))
             K = int(prims.n_headings)
-            goal_cells = _grid_array(a, "goal_cells", "b", (n, H, W)) if "goal_cells" in a else None
-            goal_poses = _checked(a, "goal_poses", "b", (n, K, H, W)) if "goal_poses" in a else None
-            true_cost = _grid_array(a, "true_cell_cost", "f", (n, H, W)) if "true_cell_cost" in a else None
+            goal_cells = maps.grid("goal_cells", "b", optional=True)
+            goal_poses = a.optional("goal_poses", "b", (maps.n, K, *maps.padded_shape))
+            true_cost = maps.grid("true_cell_cost", "f", optional=True)
             true_w = a.array("true_weights", "f", ndim=1) if "true_weights" in a else None
-            cell_size = _checked(a, "cell_size", "fiu", (n,)) if "cell_size" in a else None
-            origin = _checked(a, "origin", "fiu", (n, 2)) if "origin" in a else None
-            map_group = _checked(a, "map_group", "iu", (n,)) if "map_group" in a else None
-            units = a.strings("feature_units", C) if "feature_units" in a else None
             stay = bool(a.scalar("stay", "b")) if "stay" in a else False
             traj_map = a.array("traj_map", "iu", ndim=1, fix="Store map indices as integers.")
             steps = a.array(
@@ -386,28 +315,18 @@ class LatticePathDataset:
                     f"traj_steps has shape {steps.shape}, expected (total, 4) (heading, row, col, action)",
                     "Re-create the file.",
                 )
-            offsets = a.offsets("traj_offsets", "traj_steps", len(traj_map), len(steps))
-            meta = a.json("meta_json") if "meta_json" in a else {}
-        crop = lambda arr, i: arr[..., : shapes[i][0], : shapes[i][1]]  # noqa: E731
-        per_map = lambda arr: None if arr is None else [crop(arr[i], i) for i in range(n)]  # noqa: E731
+            paths = a.sequences("traj_offsets", "traj_steps", len(traj_map), steps)
+        per_map = maps.per_map
         return cls(
-            features=per_map(feats),
-            passable=per_map(pas),
-            feature_names=names,
+            **fields,
             primitives=prims,
-            paths=_unpack(offsets, steps),
+            paths=paths,
             traj_map=traj_map,
             goal_cells=per_map(goal_cells),
             goal_poses=per_map(goal_poses),
             true_cell_cost=per_map(true_cost),
             true_weights=true_w,
-            cell_size=cell_size,
-            origin=origin,
             stay=stay,
-            feature_units=units,
-            map_group=map_group,
-            meta=meta,
-            source=name,
         )
 
     # ------------------------------------------------------------------ the grid baseline's view
@@ -505,6 +424,3 @@ class LatticePathDataset:
                         out.append(via)
                 out.append(cell)
         return np.array(out, dtype=np.int64)
-
-
-KINDS[KIND] = LatticePathDataset

@@ -1,5 +1,5 @@
-"""Held-out metrics of a lattice reward on lattice-path problems (docs/metrics.md), and the
-drivability of grid paths by a car.
+"""Held-out path metrics of a pose-lattice reward (docs/metrics.md), and the drivability of grid
+paths by a car.
 
 For each held-out demonstration the learned reward plans the least-cost primitive sequence from
 the demonstration's start pose to its goal (Dijkstra over poses on cost = -reward, exact). Then:
@@ -21,12 +21,11 @@ import numpy as np
 import torch
 from scipy.ndimage import binary_dilation
 
-from deep_irl.data import Problem
-from deep_irl.data.lattice_search import least_cost_lattice_path, path_cost, pose_graph, primitive_costs
-from deep_irl.eval.metrics import demo_nll, modified_hausdorff, visitation_l1
+from deep_irl.data import PoseLatticeDataset
+from deep_irl.eval.metrics import modified_hausdorff
 from deep_irl.mdp import StateLatticeMDP
 from deep_irl.mdp.primitives import PrimitiveSet, wrap_angle
-from deep_irl.planning import expected_visitation, soft_value_iteration
+from deep_irl.planning.search import least_cost_pose_path, pose_graph, pose_path_cost, primitive_costs
 
 
 def edge_costs(mdp: StateLatticeMDP, reward: torch.Tensor) -> np.ndarray:
@@ -43,38 +42,20 @@ def edge_costs(mdp: StateLatticeMDP, reward: torch.Tensor) -> np.ndarray:
     return out
 
 
-@torch.no_grad()
-def evaluate_lattice_paths(
-    model,
-    problem: Problem,
-    *,
-    batch_size: int = 32,
-    planner_kwargs: dict | None = None,
-    success_tolerance: float = 0.1,
-    paths: bool = True,
-) -> dict:
-    """Metrics of a lattice reward ``model`` on a ``lattice_paths`` problem (means over demos)."""
-    model.eval()
-    ds = problem.dataset
-    prims: PrimitiveSet = ds.primitives
-    kw = planner_kwargs or {}
-    nll_sum, n_demos, l1_sum = 0.0, 0, 0.0
-    rows: dict[str, list] = {
-        k: [] for k in ("ok", "good", "excess", "mhd", "mhd_m", "head", "turn", "rev", "eturn", "erev")
-    }
-    for idx in problem.map_batches(batch_size):
-        try:
-            b = problem.batch(idx)
-        except ValueError:
-            continue
-        reward = model(b.features)
-        nll_sum += demo_nll(b.mdp, reward, b.demos, **b.plan_kwargs) * len(b.demos)
-        n_demos += len(b.demos)
-        plan = soft_value_iteration(b.mdp, reward, **b.plan_kwargs, **kw)
-        D = expected_visitation(plan, b.starts)
-        l1_sum += float(visitation_l1(D, b.demos.visitation(b.mdp, dtype=D.dtype)).sum())
-        if not paths:
-            continue
+class PosePathMetrics:
+    """The planned-path metrics of held-out pose-lattice demonstrations (module docstring),
+    accumulated batch by batch (:meth:`add`) and summarised by :meth:`results`."""
+
+    def __init__(self, dataset: PoseLatticeDataset, success_tolerance: float = 0.1) -> None:
+        self.ds, self.tol = dataset, success_tolerance
+        self.rows: dict[str, list] = {
+            k: [] for k in ("ok", "good", "excess", "mhd", "mhd_m", "head", "turn", "rev", "eturn", "erev")
+        }
+
+    @torch.no_grad()
+    def add(self, b, reward: torch.Tensor) -> None:
+        """Plan every demonstration of batch ``b`` under ``reward`` and compare with the expert's."""
+        ds, rows, prims = self.ds, self.rows, self.ds.primitives
         learned = edge_costs(b.mdp, reward)
         _, H, W = b.mdp.state_shape
         graphs: dict[int, tuple] = {}
@@ -87,7 +68,7 @@ def evaluate_lattice_paths(
             goal = b.mdp.terminal[bi].cpu().numpy()
             if bi not in graphs:
                 graphs[bi] = pose_graph(b.mdp, bi, learned[bi])
-            res = least_cost_lattice_path(b.mdp, bi, learned[bi], int(states[0]), goal, graph=graphs[bi])
+            res = least_cost_pose_path(b.mdp, bi, learned[bi], int(states[0]), goal, graph=graphs[bi])
             expert_path = _steps(states, acts, H, W)
             e_cells = ds.swept_cells(expert_path, m)
             e_prims = prims.table[expert_path[:-1, 0], expert_path[:-1, 3]]
@@ -112,19 +93,17 @@ def evaluate_lattice_paths(
             good = True
             if ds.true_cell_cost is not None and ds.true_weights is not None:
                 true = _true_costs(ds, m, b.mdp.state_shape[1:])
-                c_plan = path_cost(b.mdp, true, p_states, p_acts)
-                c_exp = path_cost(b.mdp, true, states, acts)
+                c_plan = pose_path_cost(b.mdp, true, p_states, p_acts)
+                c_exp = pose_path_cost(b.mdp, true, states, acts)
                 excess = c_plan / c_exp - 1.0 if c_exp > 0 else 0.0
                 rows["excess"].append(excess)
-                good = excess <= success_tolerance
+                good = excess <= self.tol
             rows["good"].append(good)
-    out: dict = {
-        "nll": nll_sum / max(n_demos, 1),
-        "visitation_l1": l1_sum / max(problem.n_maps, 1),
-        "n_demos": n_demos,
-        "n_maps": problem.n_maps,
-    }
-    if paths and rows["ok"]:
+
+    def results(self) -> dict:
+        rows, out = self.rows, {}
+        if not rows["ok"]:
+            return out
         out["success_rate"] = float(np.mean(rows["good"]))
         out["reach_rate"] = float(np.mean(rows["ok"]))
         for key, name in (
@@ -139,10 +118,7 @@ def evaluate_lattice_paths(
         ):
             if rows[key]:
                 out[name] = float(np.mean(rows[key]))
-    if hasattr(model, "weight_dict"):
-        out.update({f"primitive_weight/{k}": v for k, v in model.weight_dict().items()})
-    model.train()
-    return out
+        return out
 
 
 def _steps(states: np.ndarray, acts: np.ndarray, H: int, W: int) -> np.ndarray:
@@ -187,4 +163,4 @@ def drivable(
     if not bool(mdp.state_mask.reshape(-1)[start]):
         return False
     edge = np.ones((len(primitives), H, W))
-    return least_cost_lattice_path(mdp, 0, edge, start, mdp.terminal[0].numpy()) is not None
+    return least_cost_pose_path(mdp, 0, edge, start, mdp.terminal[0].numpy()) is not None

@@ -1,4 +1,4 @@
-# Slurm through submitit (hydra-submitit-launcher, the `sweeps` extra). docs/sweeps.md.
+# Slurm through submitit (hydra-submitit-launcher, the `sweeps` extra). docs/training.md (Sweeps).
 #   deep-irl-train -m seed=0,1,2 hydra/launcher=slurm hydra.launcher.partition=cpu
 #   deep-irl-train hparams_search=navigation_optuna hydra/launcher=slurm hydra.sweeper.n_jobs=16
 # Every multirun becomes one Slurm job array (one task per Hydra job), submitted from the

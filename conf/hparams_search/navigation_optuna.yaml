@@ -4,7 +4,7 @@
 #   deep-irl-train hparams_search=navigation_optuna hydra/launcher=joblib \
 #       hydra.sweeper.n_jobs=4 hydra.launcher.n_jobs=4               # 4 trials at a time on this machine
 #   deep-irl-train hparams_search=navigation_optuna hydra/launcher=slurm hydra.sweeper.n_jobs=16
-# Needs the `sweeps` extra (pip install -e '.[sweeps]'). See docs/sweeps.md.
+# Needs the `sweeps` extra (pip install -e '.[sweeps]'). See docs/training.md (Sweeps).
 defaults:
   - override /experiment: navigation
   - override /hydra/sweeper: optuna

@@ -1,5 +1,5 @@
 # @package _global_
-# Lattice IRL: a node-feature reward on highway-env's TTC lattice, from the expert's decisions.
+# TTC-lattice IRL: a node-feature reward on highway-env's TTC lattice, from the expert's decisions.
 defaults:
   - override /data: highway
   - override /model: cell_mlp

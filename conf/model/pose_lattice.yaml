@@ -1,7 +1,7 @@
 # The lattice reward: r(s, p) = -len(p) x mean cell cost over p's swept cells - w . phi(p), with the
-# cell cost from linear / cell_mlp / conv and learned penalties w >= 0. deep_irl.rewards.LatticeReward
+# cell cost from linear / cell_mlp / conv and learned penalties w >= 0. deep_irl.rewards.PoseLatticeReward
 # (the primitives come from the dataset).
-_target_: deep_irl.rewards.LatticeReward
+_target_: deep_irl.rewards.PoseLatticeReward
 cell: cell_mlp        # linear | cell_mlp | conv: the network of the cell cost
 cell_kwargs:          # its arguments (conv: hidden, dilations, head_depth)
   hidden: 32

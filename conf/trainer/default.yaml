@@ -23,7 +23,7 @@ reward_l2: 0.0         # penalty on the mean squared reward per map (keeps the l
 device: cpu           # cpu | cuda | auto
 threads: null         # torch CPU threads (null: torch's default)
 apprenticeship:
-  planner: soft       # soft (MaxEnt policy) | hard (greedy optimal policy)
+  policy: soft        # the policy whose feature counts are matched: soft (MaxEnt) | hard (greedy optimal)
   iterations: 30
   tol: 1.0e-4
   reward_norm: 1.0    # ||w|| of the returned linear reward

@@ -1,5 +1,5 @@
 # @package _global_
-# Lattice IRL from highway-env's own drivers: a node reward over the TTC + traffic features,
+# TTC-lattice IRL from highway-env's own drivers: a node reward over the TTC + traffic features,
 # trained on densities 0.6 and 1.0 of one style (data.style, data.densities), driven closed loop
 # by deep-irl-eval at any density (driving.density) on evaluation seeds never collected.
 defaults:
