@@ -7,8 +7,18 @@ import math
 
 import numpy as np
 import pytest
+import torch
 
-from deep_irl.mdp.primitives import PrimitiveError, generate_primitives, parse_primitives, read_primitives
+from deep_irl.mdp import StateLatticeMDP
+from deep_irl.mdp.primitives import (
+    PrimitiveError,
+    generate_primitives,
+    parse_primitives,
+    pose_cell,
+    read_primitives,
+)
+from deep_irl.testing.lattice_dense import dense_state_lattice
+from deep_irl.testing.nav2_like import nav2_like_doc, write_nav2_like
 
 
 @pytest.mark.parametrize("headings,reverse", [(8, False), (16, True)])
@@ -29,7 +39,7 @@ def test_generated_files_read_back(tmp_path, headings, reverse):
         x, y, yaw = p.poses[-1]
         assert abs(x / 0.5 - round(x / 0.5)) < 1e-9 and abs(y / 0.5 - round(y / 0.5)) < 1e-9
         assert abs(math.remainder(yaw - back.heading_angles[p.end_angle_index], 2 * math.pi)) < 1e-9
-        # consecutive poses are at most half a cell apart, so swept cells are 8-neighbours
+        # deep-irl's own generator samples every half cell or closer
         steps = np.hypot(*np.diff(np.vstack([[0, 0], p.poses[:, :2]]), axis=0).T)
         assert steps.max() <= 0.25 + 1e-9
     assert len(back.sha256) == 64
@@ -94,7 +104,6 @@ def _broken(path, edit):
         (lambda d: d["primitives"][0]["poses"].append([0.6, 0.0, 0.0]), "primitive 0: the last pose"),
         (lambda d: d["primitives"][1]["poses"][-1].__setitem__(2, 0.3), "primitive 1: the last pose's yaw"),
         (lambda d: d["primitives"][2].update(trajectory_id=0), "trajectory_id 0 is not a new integer"),
-        (lambda d: d["primitives"][0].update(poses=[[1.0, 0.0, 0.0]]), "consecutive poses"),
         (lambda d: d["primitives"][0].pop("arc_length"), r"primitive 0: lacks \['arc_length'\]"),
     ],
 )
@@ -113,3 +122,89 @@ def test_unreadable_files(tmp_path):
         read_primitives(tmp_path / "x.json")
     with pytest.raises(PrimitiveError, match="top level"):
         parse_primitives([], "list")
+
+
+def _one(poses, start=0, end=0, headings=None):
+    """A one-primitive document at 0.5 m cells with the given poses."""
+    angles = headings or [0.0, math.pi / 4]
+    return {
+        "version": 1.0,
+        "lattice_metadata": {
+            "motion_model": "ackermann", "turning_radius": 1.0, "grid_resolution": 0.5,
+            "num_of_headings": len(angles), "heading_angles": angles, "number_of_trajectories": 1,
+        },
+        "primitives": [
+            {"trajectory_id": 0, "start_angle_index": start, "end_angle_index": end, "left_turn": False,
+             "trajectory_radius": 0.0, "trajectory_length": 1.0, "arc_length": 0.0, "straight_length": 1.0,
+             "poses": poses},
+        ],
+    }  # fmt: skip
+
+
+def _cells(a):
+    return {tuple(v) for v in np.asarray(a).tolist()}
+
+
+def test_nav2_spaced_poses_read_and_sweep_every_cell_between_them(tmp_path):
+    """Poses 0.0525 m apart on a 0.05 m grid (as Nav2's 0.5 m turning-radius files): the file reads,
+    and a curve sweeps the cells it crosses between two poses, which no pose lies in."""
+    path = tmp_path / "output.json"
+    doc = write_nav2_like(path)
+    steps = [
+        np.abs(np.diff(np.vstack([[0, 0], np.array(p["poses"])[:, :2]]), axis=0)).max()
+        for p in doc["primitives"]
+    ]
+    assert max(steps) == pytest.approx(0.0525, abs=1e-4)  # more than one cell apart
+    ps = read_primitives(path)
+    assert len(ps) == 24 and ps.extra_meta["stopping_threshold"] == 5
+    between = 0
+    for p, swept, trace in zip(ps.primitives, ps.swept, ps.trace, strict=True):
+        dr, dc = pose_cell(p.poses[:, 0], p.poses[:, 1], ps.grid_resolution)
+        at_poses = set(zip(dr.tolist(), dc.tolist(), strict=True)) | {(0, 0)}
+        assert _cells(trace) <= _cells(swept) and at_poses <= _cells(swept)
+        assert trace[0].tolist() == [0, 0] and trace[-1].tolist() == swept[-1].tolist()
+        assert np.abs(np.diff(trace, axis=0)).max() == 1  # single 8-connected moves
+        between += bool(_cells(trace) - at_poses)
+    assert between >= 8  # every turn of the 8-heading set crosses a cell that no pose lies in
+    # a map that blocks only such a cell makes the primitive unavailable, as the dense reference says
+    p = next(i for i, (q, t) in enumerate(zip(ps.primitives, ps.trace, strict=True))
+             if _cells(t) - set(zip(*pose_cell(q.poses[:, 0], q.poses[:, 1], 0.05), strict=True)) - {(0, 0)})  # fmt: skip
+    dr, dc = pose_cell(ps.primitives[p].poses[:, 0], ps.primitives[p].poses[:, 1], 0.05)
+    hidden = sorted(_cells(ps.trace[p]) - set(zip(dr.tolist(), dc.tolist(), strict=True)) - {(0, 0)})[0]
+    passable = np.ones((24, 24), dtype=bool)
+    r0, c0 = 12, 12
+    passable[r0 + hidden[0], c0 + hidden[1]] = False
+    mdp = StateLatticeMDP(torch.from_numpy(passable), ps)
+    k, a = int(ps.start[p]), int(ps.action[p])
+    assert not bool(mdp.available[0, a, k, r0, c0])
+
+
+def test_swept_cells_at_corners_and_edges_are_conservative():
+    # a 45-degree straight from a cell centre passes exactly through the corner: all four cells
+    diag = parse_primitives(_one([[0.25, 0.25, math.pi / 4], [0.5, 0.5, math.pi / 4]], 1, 1), "diag")
+    assert _cells(diag.swept[0]) == {(0, 0), (-1, 0), (0, 1), (-1, 1)}
+    assert diag.trace[0].tolist() == [[0, 0], [-1, 1]]  # drawn as one diagonal move
+    for blocked in ((-1, 0), (0, 1)):  # either corner cell blocked: not available
+        passable = np.ones((5, 5), dtype=bool)
+        passable[2 + blocked[0], 2 + blocked[1]] = False
+        assert not bool(StateLatticeMDP(torch.from_numpy(passable), diag).available[0, 0, 1, 2, 2])
+    # a straight along a cell edge (half a cell off the centre line) sweeps both sides
+    edge = parse_primitives(_one([[0.0, 0.25, 0.0], [1.0, 0.25, 0.0], [1.0, 0.0, 0.0]]), "edge")
+    assert {(-1, 1), (0, 1), (-1, 2), (0, 2)} <= _cells(edge.swept[0])
+    # in-place rotations (Nav2's diff / omni files) sweep their own cell only
+    turn = parse_primitives(_one([[0.0, 0.0, 0.0], [0.0, 0.0, math.pi / 4]], 0, 1), "spin")
+    assert diag.margin == 1 and turn.swept[0].tolist() == [[0, 0]] and turn.trace[0].tolist() == [[0, 0]]
+
+
+def test_nav2_spaced_availability_matches_the_dense_reference():
+    """The fast availability against the dense reference's own swept-cell rule, on a map of
+    single-cell obstacles, with poses 1.05 cells apart."""
+    doc = nav2_like_doc(8, 0.5, 0.1, 0.105)
+    ps = parse_primitives(doc, "nav2-like")
+    rng = np.random.default_rng(3)
+    passable = rng.random((13, 13)) > 0.08
+    mdp = StateLatticeMDP(torch.from_numpy(passable), ps)
+    dense = dense_state_lattice(passable, doc)
+    S = mdp.n_states
+    assert mdp.state_mask.reshape(-1).numpy().tolist() == dense.valid.tolist()
+    assert np.array_equal(mdp.available[0].reshape(mdp.n_actions, S).T.numpy(), dense.available)

@@ -33,6 +33,7 @@ from deep_irl.data.base import (
 )
 from deep_irl.data.grid import GridDataset
 from deep_irl.mdp import MOVES_8, StateLatticeMDP, pad_maps
+from deep_irl.mdp.moves import merge_corner_turns, steps_valid
 from deep_irl.mdp.primitives import FEATURE_NAMES, PrimitiveError, PrimitiveSet, parse_primitives
 from deep_irl.planning import Trajectories
 
@@ -332,10 +333,11 @@ class PoseLatticeDataset(Dataset):
     # ------------------------------------------------------------------ the grid baseline's view
     def to_grid(self, drop_unprojectable: bool = False):
         """The same maps and paths as a :class:`~deep_irl.data.GridDataset`: each path projected to
-        the cells it sweeps, as 8-connected moves without corner cutting (a diagonal step whose
-        corner is blocked goes round by the free orthogonal neighbour). Goals become goal cells.
-        Raises :class:`DatasetError` when a swept diagonal squeezes between two blocked cells (or,
-        with ``drop_unprojectable``, leaves such paths out and counts them in ``meta``)."""
+        the cells it passes through, as 8-connected moves without corner cutting
+        (:meth:`swept_cells`). Goals become goal cells. A path of available primitives always
+        projects (a corner its path crosses is swept, so both of the corner's cells are free);
+        one that does not raises :class:`DatasetError` (or, with ``drop_unprojectable``, is left
+        out and counted in ``meta``)."""
         cells_out, kept = [], []
         H_W = [p.shape for p in self.passable]
         for j, path in enumerate(self.paths):
@@ -390,37 +392,33 @@ class PoseLatticeDataset(Dataset):
         )
 
     def swept_cells(self, path: np.ndarray, m: int, where: str = "path") -> np.ndarray:
-        """The cells (L', 2) a lattice path sweeps, in order, as 8-connected moves (no corner cutting)."""
+        """A lattice path as a grid path (L', 2): the cells its primitives' paths pass through
+        (their traces, :func:`deep_irl.mdp.primitives.trace_cells`, all swept cells), in order,
+        with orthogonal corner turns merged into diagonals where the grid allows them
+        (:func:`deep_irl.mdp.moves.merge_corner_turns`); every pose's cell stays on it."""
         passable = self.passable[m]
         out = [tuple(path[0, 1:3].tolist())]
+        anchors = [True]
         for k, r, c, a in path[:-1].tolist():
             p = int(self.primitives.table[k, a]) if a < self.primitives.table.shape[1] else -1
             if p < 0:
                 continue  # stay
-            for dr, dc in self.primitives.swept[p].tolist():
+            trace = self.primitives.trace[p]
+            for n, (dr, dc) in enumerate(trace.tolist()):
                 cell = (r + dr, c + dc)
-                prev = out[-1]
-                if cell == prev:
-                    continue
-                ddr, ddc = cell[0] - prev[0], cell[1] - prev[1]
-                if max(abs(ddr), abs(ddc)) > 1:
-                    raise DatasetError(
-                        f"{self.source}: {where} jumps from cell {prev} to {cell} inside primitive {p}. "
-                        "Sample the primitive's poses densely."
-                    )
-                if ddr and ddc:
-                    if not passable[prev[0] + ddr, prev[1]] and not passable[prev[0], prev[1] + ddc]:
-                        raise DatasetError(
-                            f"{self.source}: {where} squeezes diagonally between two blocked cells at "
-                            f"{prev} -> {cell}, which an 8-connected grid path cannot follow. "
-                            "Leave the path out of the grid baseline."
-                        )
-                    if not (passable[prev[0] + ddr, prev[1]] and passable[prev[0], prev[1] + ddc]):
-                        via = (
-                            (prev[0] + ddr, prev[1])
-                            if passable[prev[0] + ddr, prev[1]]
-                            else (prev[0], prev[1] + ddc)
-                        )
-                        out.append(via)
-                out.append(cell)
-        return np.array(out, dtype=np.int64)
+                if cell != out[-1]:
+                    out.append(cell)
+                    anchors.append(n == len(trace) - 1)
+        cells = np.array(out, dtype=np.int64)
+        H, W = passable.shape
+        ok = (cells[:, 0] >= 0) & (cells[:, 0] < H) & (cells[:, 1] >= 0) & (cells[:, 1] < W)
+        ok[ok] = passable[cells[ok, 0], cells[ok, 1]]
+        if ok.all():
+            ok[1:] = steps_valid(passable, cells[:-1], cells[1:])
+        if not ok.all():
+            raise DatasetError(
+                f"{self.source}: {where} leaves the passable cells of map {m} (or cuts a corner) at cell "
+                f"{tuple(cells[int(np.argmin(ok))].tolist())}: not a path of available primitives. "
+                "Snap the path to primitives the map allows."
+            )
+        return merge_corner_turns(cells, passable, anchors)

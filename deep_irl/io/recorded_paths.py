@@ -16,7 +16,7 @@ import numpy as np
 from deep_irl.data.grid import GridDataset
 from deep_irl.io.map_features import map_features
 from deep_irl.io.ros_map import OCCUPIED, RosMap, RosMapError, load_ros_map, on_map
-from deep_irl.mdp.moves import corner_free
+from deep_irl.mdp.moves import corner_free, merge_corner_turns
 
 TIME_COLUMNS = ("t", "time", "stamp", "timestamp", "sec", "secs")
 GOAL_MODES = ("last", "shared", None)
@@ -236,31 +236,8 @@ def densify_cells(
             anchors.append(j == len(walk) - 1)
     path = np.array(out, dtype=np.int64)
     if connectivity == 8:
-        path = _merge_diagonals(path, passable, anchors)
+        path = merge_corner_turns(path, passable, anchors)
     return path
-
-
-def _merge_diagonals(path: np.ndarray, passable: np.ndarray, anchors: Sequence[bool]) -> np.ndarray:
-    """Replace orthogonal corner turns a -> b -> c by the diagonal a -> c where the other corner is
-    passable and b is not a recorded cell (greedy, left to right)."""
-    out = [tuple(path[0])]
-    k = 1
-    while k < len(path):
-        a, b = out[-1], tuple(path[k])
-        if k + 1 < len(path) and not anchors[k]:
-            c = tuple(path[k + 1])
-            d1 = (b[0] - a[0], b[1] - a[1])
-            d2 = (c[0] - b[0], c[1] - b[1])
-            unit = abs(d1[0]) + abs(d1[1]) == 1 and abs(d2[0]) + abs(d2[1]) == 1
-            perpendicular = unit and d1[0] * d2[0] + d1[1] * d2[1] == 0
-            # b is passable (on the path); the diagonal a -> c must not cut the other corner.
-            if perpendicular and corner_free(passable, a[0], a[1], c[0] - a[0], c[1] - a[1]):
-                out.append(c)
-                k += 2
-                continue
-        out.append(b)
-        k += 1
-    return np.array(out, dtype=np.int64)
 
 
 def path_to_cells(

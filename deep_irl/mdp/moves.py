@@ -114,6 +114,32 @@ def corner_free(passable: np.ndarray, r: int, c: int, dr: int, dc: int) -> bool:
     return bool(passable[r + dr, c] and passable[r, c + dc])
 
 
+def merge_corner_turns(path: np.ndarray, passable: np.ndarray, anchors: Sequence[bool]) -> np.ndarray:
+    """A cell path (L, 2) of single moves with its orthogonal corner turns a -> b -> c replaced by
+    the diagonal a -> c where that diagonal is valid (no corner cutting) and b is not an anchor
+    (``anchors[k]``: cell k must stay on the path); greedy, left to right. How recorded paths and
+    lattice paths become 8-connected grid paths."""
+    path = np.asarray(path, dtype=np.int64).reshape(-1, 2)
+    out = [tuple(path[0])]
+    k = 1
+    while k < len(path):
+        a, b = out[-1], tuple(path[k])
+        if k + 1 < len(path) and not anchors[k]:
+            c = tuple(path[k + 1])
+            d1 = (b[0] - a[0], b[1] - a[1])
+            d2 = (c[0] - b[0], c[1] - b[1])
+            unit = abs(d1[0]) + abs(d1[1]) == 1 and abs(d2[0]) + abs(d2[1]) == 1
+            perpendicular = unit and d1[0] * d2[0] + d1[1] * d2[1] == 0
+            # b is passable (on the path); the diagonal a -> c must not cut the other corner.
+            if perpendicular and corner_free(passable, a[0], a[1], c[0] - a[0], c[1] - a[1]):
+                out.append(c)
+                k += 2
+                continue
+        out.append(b)
+        k += 1
+    return np.array(out, dtype=np.int64).reshape(-1, 2)
+
+
 def batched_mask(mask, who: str, what: str = "passable") -> torch.Tensor:
     """A bool (H, W) or (B, H, W) map mask as (B, H, W); ``who`` names the caller in errors."""
     mask = torch.as_tensor(mask)

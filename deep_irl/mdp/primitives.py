@@ -10,8 +10,17 @@ a lattice point with the end heading.
 Conventions (docs/car_lattice.md): x along columns (+c), y along rows upwards (-r), yaw 0 along +x,
 counter-clockwise positive. A pose (x, y) relative to the start cell's centre lies in the cell
 offset (dc, dr) = (round(x / res), -round(y / res)) (halves rounded away from zero). A primitive's
-*swept cells* are the distinct cells of its poses, in order, the end cell last. It *reverses* when
-its first pose away from the start lies behind the start heading.
+path is the polyline from the start cell's centre through its poses, in order; Nav2 writes poses
+about one cell apart (0.0525 m on a 0.05 m grid), so a curve crosses cells between two poses that
+neither pose lies in. Its *swept cells* (:func:`swept_cells`, the one rule that availability, the
+reward's swept cost and every path projection use) are every cell a segment of that polyline
+touches: the cells whose closed square the segment meets (a supercover traversal). A segment that
+passes exactly through a cell corner sweeps all four cells at that corner, one that runs along a
+cell edge the cells on both sides (conservative: a point robot on that line touches both, and a
+grid diagonal needs both orthogonal neighbours free too). Its *trace* (:func:`trace_cells`) is the
+cell path the polyline passes through, as single 8-connected moves (a diagonal move where it
+crosses a corner), a subset of the swept cells: how a lattice path is drawn on a grid. A primitive
+*reverses* when its first pose away from the start lies behind the start heading.
 
 :func:`read_primitives` validates a file and fails with :class:`PrimitiveError` naming the file,
 the item and the fix. :func:`generate_primitives` is deep-irl's own generator for a car with a
@@ -70,6 +79,87 @@ def pose_cell(x: np.ndarray, y: np.ndarray, resolution: float) -> tuple[np.ndarr
     dc = np.sign(qx) * np.floor(np.abs(qx) + 0.5)
     dr = -np.sign(qy) * np.floor(np.abs(qy) + 0.5)
     return dr.astype(np.int64), dc.astype(np.int64)
+
+
+#: Tolerance of the swept-cell rule, in cells: a segment within it of a cell's square touches the
+#: cell (poses are rounded to 1e-9 cells first, so decimal files land exactly on edges and corners).
+TOUCH_EPS = 1e-9
+
+
+def _cell_units(xy: np.ndarray, resolution: float) -> np.ndarray:
+    """Poses (x, y) metres -> (row, col) in cells relative to the start cell's centre, rounded to
+    1e-9 cells (0.15 / 0.05 is 3, not 2.9999999999999996)."""
+    xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+    return np.round(np.stack([-xy[:, 1], xy[:, 0]], 1) / resolution, 9) + 0.0  # + 0.0: no -0.0
+
+
+def _segment_touches(a: np.ndarray, b: np.ndarray) -> list[tuple[float, float, int, int]]:
+    """(t_enter, t_exit, row, col) of every cell whose closed square [i - 1/2, i + 1/2] x
+    [j - 1/2, j + 1/2] (grown by TOUCH_EPS) the segment a -> b (row, col cell units) meets:
+    Liang-Barsky clipping of the segment against each square of its bounding box."""
+    d = b - a
+    lo = np.floor(np.minimum(a, b) + 0.5 - TOUCH_EPS).astype(int)
+    hi = np.floor(np.maximum(a, b) + 0.5 + TOUCH_EPS).astype(int)
+    out = []
+    for i in range(lo[0] - 1, hi[0] + 2):
+        for j in range(lo[1] - 1, hi[1] + 2):
+            t0, t1 = 0.0, 1.0
+            for axis, centre in ((0, i), (1, j)):
+                low, high = centre - 0.5 - TOUCH_EPS, centre + 0.5 + TOUCH_EPS
+                if abs(d[axis]) < 1e-15:
+                    if not low <= a[axis] <= high:
+                        t0, t1 = 1.0, 0.0
+                    continue
+                ta, tb = (low - a[axis]) / d[axis], (high - a[axis]) / d[axis]
+                t0, t1 = max(t0, min(ta, tb)), min(t1, max(ta, tb))
+            if t0 <= t1:
+                out.append((t0, t1, i, j))
+    return out
+
+
+def _polyline(poses: np.ndarray, resolution: float) -> np.ndarray:
+    """The primitive's path in (row, col) cell units: the start cell's centre, then its poses."""
+    return np.vstack([[0.0, 0.0], _cell_units(np.asarray(poses)[:, :2], resolution)])
+
+
+def swept_cells(poses: np.ndarray, resolution: float) -> np.ndarray:
+    """The cells (n, 2) (dr, dc) a primitive sweeps: every cell a segment of its path (the start
+    cell's centre, then ``poses`` [[x, y, yaw], ...] metres) touches (module docstring), each once,
+    in the order the path first touches them, the end pose's cell last."""
+    pts = _polyline(poses, resolution)
+    seen: dict[tuple[int, int], None] = {}
+    for a, b in zip(pts[:-1], pts[1:], strict=True):
+        for _, _, i, j in sorted(_segment_touches(a, b), key=lambda e: (e[0], e[1], e[2], e[3])):
+            seen.setdefault((i, j), None)
+    end = tuple(int(v) for v in np.round(pose_cell(*np.asarray(poses)[-1, :2], resolution)))
+    seen.pop(end, None)
+    seen[end] = None
+    return np.array(list(seen), dtype=np.int64).reshape(-1, 2)
+
+
+def trace_cells(poses: np.ndarray, resolution: float) -> np.ndarray:
+    """The cell path (n, 2) (dr, dc) a primitive's path passes through, start cell first, end cell
+    last, each step one 8-connected move (a diagonal one where the path crosses a cell corner):
+    between two consecutive crossings of cell edges the path lies in one cell (the cell of that
+    stretch's midpoint, halves rounded away from zero as for poses)."""
+    pts = _polyline(poses, resolution)
+    out = [(0, 0)]
+    for a, b in zip(pts[:-1], pts[1:], strict=True):
+        d = b - a
+        ts = [0.0, 1.0]
+        for axis in (0, 1):
+            if abs(d[axis]) < 1e-15:
+                continue
+            lo, hi = sorted((a[axis], b[axis]))
+            k = np.arange(np.ceil(lo - 0.5), np.floor(hi - 0.5) + 1) + 0.5  # edges between them
+            ts += [float(t) for t in (k - a[axis]) / d[axis] if 0.0 < t < 1.0]
+        ts = np.unique(np.round(ts, 12))
+        for t in (ts[:-1] + ts[1:]) / 2:
+            q = np.round(a + t * d, 9)
+            cell = tuple(int(v) for v in np.sign(q) * np.floor(np.abs(q) + 0.5))
+            if cell != out[-1]:
+                out.append(cell)
+    return np.array(out, dtype=np.int64).reshape(-1, 2)
 
 
 def wrap_angle(a: np.ndarray | float) -> np.ndarray | float:
@@ -143,14 +233,9 @@ class PrimitiveSet:
             self.table[k, seen[k]] = i
             self.action[i] = seen[k]
             seen[k] += 1
-        self.swept: list[np.ndarray] = []  # (n_i, 2) (dr, dc), end cell last
-        for p in self.primitives:
-            dr, dc = pose_cell(p.poses[:, 0], p.poses[:, 1], self.grid_resolution)
-            cells = np.stack([dr, dc], 1)
-            keep = np.r_[True, np.any(np.diff(cells, axis=0) != 0, axis=1)]
-            cells = cells[keep]
-            _, first = np.unique(cells, axis=0, return_index=True)
-            self.swept.append(cells[np.sort(first)] if len(first) < len(cells) else cells)
+        # (n_i, 2) (dr, dc): the cells each primitive sweeps (end cell last) and its cell path
+        self.swept: list[np.ndarray] = [swept_cells(p.poses, self.grid_resolution) for p in self.primitives]
+        self.trace: list[np.ndarray] = [trace_cells(p.poses, self.grid_resolution) for p in self.primitives]
         self.end_offset = np.array(
             [pose_cell(p.poses[-1, 0], p.poses[-1, 1], self.grid_resolution) for p in self.primitives],
             dtype=np.int64,
@@ -333,12 +418,6 @@ def parse_primitives(doc: dict, source: str = "<memory>") -> PrimitiveSet:
             )
         if round(ex / res) == 0 and round(ey / res) == 0 and p["start_angle_index"] == p["end_angle_index"]:
             bad("ends where it starts", "Remove it (use the MDP's stay action for waiting).")
-        steps = np.abs(np.diff(np.vstack([[0.0, 0.0], poses[:, :2]]), axis=0)).max()
-        if steps > res + 1e-9:
-            bad(
-                f"consecutive poses lie {steps:.3g} m apart, more than one cell ({res:g} m)",
-                "Sample the poses densely so that every swept cell is listed.",
-            )
         out.append(
             Primitive(
                 int(tid),

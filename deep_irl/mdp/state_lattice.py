@@ -8,7 +8,8 @@ Semantics (docs/car_lattice.md states the same rules):
   headings with fewer primitives leave the last actions unavailable. With ``stay=True`` one more
   action (the last) keeps the pose.
 * A primitive is **available** at (k, r, c) when every one of its swept cells (r + dr, c + dc) is
-  on the map and passable; it leads to (end heading, r + dr_end, c + dc_end).
+  on the map and passable (:func:`deep_irl.mdp.primitives.swept_cells`: every cell the segments
+  between its consecutive poses touch); it leads to (end heading, r + dr_end, c + dc_end).
 * ``goals`` (B, K, H, W) are terminal poses; ``goal_cells`` (B, H, W) terminal cells, any heading.
   A terminal state collects its state reward on arrival and nothing after.
 * **States** (``state_mask``) are the passable poses from which the car can keep driving: a pose
