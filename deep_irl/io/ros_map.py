@@ -269,8 +269,13 @@ def read_image_quanta(
                 im = im.convert("RGB")
             mode = im.mode
             arr = np.asarray(im)
-    except OSError as e:
-        raise RosMapError(f"{path}: cannot read the {what}{by} ({e}). Save it as an 8-bit PGM or PNG.") from e
+    except RosMapError:
+        raise
+    except (OSError, ValueError, SyntaxError, EOFError) as e:  # PIL's decoders raise all of these
+        # (a text file named .pgm whose header is not numbers: ValueError from the PPM plugin)
+        raise RosMapError(
+            f"{path}: cannot read the {what}{by} ({type(e).__name__}: {e}). Save it as an 8-bit PGM or PNG."
+        ) from e
     if mode in ("L", "LA", "RGB", "RGBA", "La", "RGBa"):
         q = arr.astype(np.int64) * 257
     elif mode.startswith("I") or mode == "F":
