@@ -23,6 +23,8 @@ def check_reward(mdp, reward: torch.Tensor) -> None:
     ``reward`` is (B, *state) or (B, A, *state), already shaped by ``normalize_reward``.
     """
     B = mdp.batch_size
+    if B == 0:
+        return  # no map: nothing to check (the planner returns an empty plan)
     has_state = mdp.state_mask.reshape(B, -1).any(1)
     if not bool(has_state.all()):
         b = int((~has_state).nonzero()[0])
@@ -53,4 +55,42 @@ def check_reward(mdp, reward: torch.Tensor) -> None:
         f"soft_value_iteration: the reward is {value} at {item} ({n} non-finite entries in all); "
         "rewards must be finite on every passable state (a diverged reward network gives NaN). "
         "To forbid a cell, mark it impassable instead of giving it a -inf reward."
+    )
+
+
+class UnreachableGoalError(ValueError):
+    """Goal-conditioned planning (``reach_goal``) from a start that reaches no goal in time.
+
+    ``settings``: the arguments its fix names (the goal rule and the horizon)."""
+
+    settings = ("reach_goal", "horizon")
+
+
+def check_goals_reachable(
+    plan, batch: torch.Tensor, state: torch.Tensor, time: torch.Tensor, what: str
+) -> None:
+    """Raise :class:`UnreachableGoalError` for the first start entry (map ``batch``, flat
+    ``state``, step ``time``) where the finite-horizon ``plan``'s V is -inf.
+
+    Under ``reach_goal`` V_t(s) = -inf says that no path of the remaining T - t states from s ends
+    at a goal: the start is walled off from every goal, or the goal is farther than the horizon.
+    The planner cannot tell this from the reward (it is the map's doing), so the objectives call
+    this where they read V at the starts, instead of returning a loss of -inf.
+    """
+    if plan.horizon is None or batch.numel() == 0:
+        return
+    with torch.no_grad():
+        v = plan.values.reshape(plan.horizon + 1, plan.mdp.batch_size, -1)[time, batch, state]
+        bad = torch.isneginf(v)
+        if not bool(bad.any()):
+            return
+        i = int(bad.nonzero()[0])
+    b, t = int(batch[i]), int(time[i])
+    cell = tuple(int(c) for c in torch.unravel_index(state[i].cpu(), plan.mdp.state_shape))
+    raise UnreachableGoalError(
+        f"reach_goal: the goal is unreachable from map {b}'s start {cell} ({what} {i}; "
+        f"{int(bad.sum())} such start(s) in all): no path of at most {plan.horizon - t} states from "
+        "there ends at a goal of the map. The start is walled off from every goal, or the goal is "
+        "farther than the horizon allows: connect the start to a goal (its passable mask), drop "
+        "that start, raise horizon, or plan without reach_goal."
     )
