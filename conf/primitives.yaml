@@ -3,6 +3,7 @@
 #   deep-irl-primitives headings=8 turning_radius=2.5 grid_resolution=0.05 reverse=true out=robot.json
 defaults:
   - override hydra/job_logging: stdout   # console only: no log file in the current directory
+  - override hydra/help: command         # --help: this command's settings only
   - _self_
 out: primitives.json    # where to write (relative to the current directory)
 headings: 16            # 8 or 16 lattice headings
@@ -16,3 +17,8 @@ hydra:
   run:
     dir: .
   output_subdir: null
+  help:
+    app_name: deep-irl-primitives
+    header: |
+      deep-irl-primitives: write a car's motion primitives in Nav2's lattice format (docs/car_lattice.md).
+        deep-irl-primitives out=car16.json reverse=true

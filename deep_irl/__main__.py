@@ -8,20 +8,18 @@ import sys
 
 # command -> (module with main(), what it does)
 COMMANDS = {
-    "train": ("deep_irl.app.train", "train a reward network (Hydra; deep-irl-train)"),
-    "eval": (
-        "deep_irl.app.evaluate",
-        "evaluate a trained run on a split, drive lattice runs (deep-irl-eval)",
+    "data": ("deep_irl.app.dataset", "a validated dataset from a robot's map and recordings (CSV, bags)"),
+    "train": ("deep_irl.app.train", "train a reward network on a dataset"),
+    "eval": ("deep_irl.app.evaluate", "evaluate a trained run on a split; drive highway runs closed loop"),
+    "export": ("deep_irl.app.export", "export a run for planners: ONNX, weights, model card"),
+    "costmap": (
+        "deep_irl.app.costmap",
+        "map features -> a Nav2 cost map (.npy, .pgm + .yaml) with an export",
     ),
-    "export": (
-        "deep_irl.app.export",
-        "export a run for planners: ONNX, weights, model card (deep-irl-export)",
-    ),
-    "costmap": ("deep_irl.app.costmap", "map features -> a Nav2 cost map with an export (deep-irl-costmap)"),
-    "primitives": (
-        "deep_irl.app.primitives",
-        "write a car's motion primitives in Nav2's lattice format (deep-irl-primitives)",
-    ),
+    "plan": ("deep_irl.app.plan", "a least-cost path on a cost map, or a car's path on a lattice export"),
+    "primitives": ("deep_irl.app.primitives", "write a car's motion primitives in Nav2's lattice format"),
+    "collect": ("deep_irl.app.collect", "collect highway-env drivers' demonstrations on the TTC lattice"),
+    "worlds": ("deep_irl.app.worlds", "rebuild the benchmark datasets (ObjectWorld, BinaryWorld, ...)"),
 }
 
 
@@ -31,8 +29,8 @@ def usage() -> str:
         "",
         "commands:",
     ]
-    lines += [f"  {name:11s} {what}" for name, (_, what) in COMMANDS.items()]
-    lines += ["", "Each command is a Hydra app: add --help for its config, --cfg job to print it."]
+    lines += [f"  {name:11s} deep-irl-{name:11s} {what}" for name, (_, what) in COMMANDS.items()]
+    lines += ["", "Each command is a Hydra app: add --help for its settings, --cfg job to print them."]
     return "\n".join(lines)
 
 

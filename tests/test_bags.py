@@ -11,9 +11,7 @@ from deep_irl.io.bags import BagError, read_bag_poses, snap_to_lattice
 from deep_irl.io.ros_map import cell_to_world
 from deep_irl.mdp import StateLatticeMDP, generate_primitives
 from deep_irl.planning.search import least_cost_pose_path
-
-rosbags = pytest.importorskip("rosbags")
-from rosbags.typesys import Stores, get_typestore  # noqa: E402
+from deep_irl.testing.recordings import write_bag
 
 PRIMS = generate_primitives(8, 1.0, 0.5, turns=(1,), reverse=True)
 H, W = 16, 18
@@ -55,49 +53,7 @@ def _to_odom(pts):
 
 
 def _write(path, pts, ros1, msgtype="nav_msgs/msg/Odometry", topic="/odom"):
-    store = get_typestore(Stores.ROS1_NOETIC if ros1 else Stores.ROS2_HUMBLE)
-    T = store.types
-    Header, Time = T["std_msgs/msg/Header"], T["builtin_interfaces/msg/Time"]
-    Pose, Point, Quat = (
-        T["geometry_msgs/msg/Pose"],
-        T["geometry_msgs/msg/Point"],
-        T["geometry_msgs/msg/Quaternion"],
-    )
-    if ros1:
-        from rosbags.rosbag1 import Writer
-
-        writer = Writer(path)
-    else:
-        from rosbags.rosbag2 import Writer
-
-        writer = Writer(path, version=8)
-    with writer:
-        conn = writer.add_connection(topic, msgtype, typestore=store)
-        for i, (x, y, yaw) in enumerate(pts):
-            stamp = 10**9 + i * 10**8
-            extra = {"seq": i} if ros1 else {}
-            header = Header(stamp=Time(sec=stamp // 10**9, nanosec=stamp % 10**9), frame_id="odom", **extra)
-            pose = Pose(
-                position=Point(x=x, y=y, z=0.0),
-                orientation=Quat(x=0.0, y=0.0, z=math.sin(yaw / 2), w=math.cos(yaw / 2)),
-            )
-            if msgtype == "nav_msgs/msg/Odometry":
-                PWC, TWC = (
-                    T["geometry_msgs/msg/PoseWithCovariance"],
-                    T["geometry_msgs/msg/TwistWithCovariance"],
-                )
-                Twist, V3 = T["geometry_msgs/msg/Twist"], T["geometry_msgs/msg/Vector3"]
-                zero = V3(x=0.0, y=0.0, z=0.0)
-                msg = T[msgtype](
-                    header=header,
-                    child_frame_id="base_link",
-                    pose=PWC(pose=pose, covariance=np.zeros(36)),
-                    twist=TWC(twist=Twist(linear=zero, angular=zero), covariance=np.zeros(36)),
-                )
-            else:
-                msg = T[msgtype](header=header, pose=pose)
-            data = store.serialize_ros1(msg, msgtype) if ros1 else store.serialize_cdr(msg, msgtype)
-            writer.write(conn, stamp, data)
+    write_bag(path, pts, ros1, msgtype, topic)
 
 
 @pytest.mark.parametrize(

@@ -1,11 +1,13 @@
-"""Cost maps (deep_irl.export.costmap): convention, Nav2-loadable files, reader, planner, CLI, plot."""
+"""Cost maps (deep_irl.export.costmap): convention, Nav2-loadable files, reader, planner,
+deep-irl-plan on them, plot."""
 
 from __future__ import annotations
 
 import json
+import subprocess
+import sys
 
 import numpy as np
-import plan_on_costmap as cli
 import pytest
 import yaml
 from PIL import Image
@@ -207,23 +209,37 @@ def test_world_coordinates_and_length(tmp_path):
         plan_on_costmap(cm, (100.0, 0.0), (float(x1), float(y1)), world=True)
 
 
-# ---------------------------------------------------------------------- CLI and figure
-def test_cli_plans_on_yaml_pair(tmp_path, capsys):
+# ---------------------------------------------------------------------- deep-irl-plan and figure
+def _plan(tmp_path, monkeypatch, *overrides):
+    from deep_irl.app.plan import run_plan
+    from deep_irl.app.train import compose_config
+
+    monkeypatch.chdir(tmp_path)
+    return run_plan(compose_config(list(overrides), name="plan"))
+
+
+def test_plan_command_on_a_yaml_pair(tmp_path, capsys, monkeypatch):
     res, origin = 0.2, (-1.0, 0.5)
     cm = CostMap(wall_costmap(), res, origin)
     cm.save(tmp_path / "wall")
     xs, ys = cm.cell_to_world(np.array([0, 4, 0]), np.array([0, 3, 6]))
     (tmp_path / "expert.csv").write_text("x,y\n" + "".join(f"{x},{y}\n" for x, y in zip(xs, ys, strict=True)))
-    png = tmp_path / "out" / "plan.png"
-    argv = [str(tmp_path / "wall.yaml"), "--start", "0", "0", "--goal", "0", "6", "--out", str(png)]
-    assert cli.main(argv + ["--expert", str(tmp_path / "expert.csv")]) == 0
+    _plan(
+        tmp_path,
+        monkeypatch,
+        "costmap=wall.yaml",
+        "start=[0,0]",
+        "goal=[0,6]",
+        "out=out/plan.png",
+        "expert=expert.csv",
+    )
     out = capsys.readouterr().out
-    assert "9 cells" in out and "cost 9" in out and "expert: 9 cells" in out
-    with Image.open(png) as im:
+    assert "9 cells" in out and "cost 9" in out and "expert: 9 cells" in out and "out/plan.png" in out
+    with Image.open(tmp_path / "out" / "plan.png") as im:
         assert im.format == "PNG" and im.size[0] > 100
-    world = [str(tmp_path / "wall.npy"), "--world", "--start", str(xs[0]), str(ys[0]), "--goal", str(xs[2]),
-             str(ys[2]), "--no-plot", "--json", "--save-path", str(tmp_path / "p.npy")]  # fmt: skip
-    assert cli.main(world) == 0
+    world = ["costmap=wall.npy", "world=true", f"start=[{xs[0]},{ys[0]}]", f"goal=[{xs[2]},{ys[2]}]", "plot=false",
+             "json=true", "save_path=p.npy"]  # fmt: skip
+    _plan(tmp_path, monkeypatch, *world)
     result = json.loads(capsys.readouterr().out)
     assert (
         result["cost"] == 9.0
@@ -234,12 +250,15 @@ def test_cli_plans_on_yaml_pair(tmp_path, capsys):
     blocked = np.ones((3, 3))
     blocked[:, 1] = np.inf
     np.save(tmp_path / "blocked.npy", blocked)
-    assert (
-        cli.main([str(tmp_path / "blocked.npy"), "--start", "0", "0", "--goal", "0", "2", "--no-plot"]) == 3
-    )
-    assert (
-        cli.main([str(tmp_path / "blocked.npy"), "--start", "0", "1", "--goal", "0", "2", "--no-plot"]) == 1
-    )
+    for goal, code, said in (
+        ("[0,2]", 4, "no path from"),
+        ("[0,1]", 2, "goal (0, 1) is on an impassable cell"),
+    ):
+        run = subprocess.run(
+            [sys.executable, "-m", "deep_irl", "plan", "costmap=blocked.npy", "start=[0,0]", f"goal={goal}", "plot=false"],
+            capture_output=True, text=True, cwd=tmp_path,
+        )  # fmt: skip
+        assert run.returncode == code and said in run.stdout, run.stdout + run.stderr
 
 
 def test_plot_plan_writes_png(tmp_path):

@@ -208,3 +208,16 @@ def test_nav2_spaced_availability_matches_the_dense_reference():
     S = mdp.n_states
     assert mdp.state_mask.reshape(-1).numpy().tolist() == dense.valid.tolist()
     assert np.array_equal(mdp.available[0].reshape(mdp.n_actions, S).T.numpy(), dense.available)
+
+
+def test_collinear_primitive_features_are_one_cost():
+    """With 8 headings every turn changes the heading by pi/4: turn and heading_change move together
+    and only their sum per turn is learned; a forward-only file offers no reverse cost."""
+    eight = generate_primitives(8, 1.0, 0.5)
+    info = eight.collinear_features()
+    assert info["absent"] == ["reverse"] and info["folded"]["heading_change"][0] == "turn"
+    assert info["folded"]["heading_change"][1] == pytest.approx(math.pi / 4)
+    costs = eight.penalty_costs({"turn": 0.5, "reverse": 9.0, "heading_change": 2.0})
+    assert costs == {"turn": pytest.approx(0.5 + 2.0 * math.pi / 4)}
+    sixteen = generate_primitives(16, 1.0, 0.5, reverse=True)
+    assert sixteen.collinear_features() == {"folded": {}, "absent": []}

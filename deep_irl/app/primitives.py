@@ -17,6 +17,7 @@ from omegaconf import DictConfig
 
 from deep_irl.app.commands import run_command
 from deep_irl.app.common import CONF_DIR, display_path, resolve_path
+from deep_irl.app.overrides import start_command
 from deep_irl.mdp.primitives import generate_primitives, read_primitives
 
 log = logging.getLogger("deep_irl.primitives")
@@ -53,6 +54,7 @@ def _hydra_main(cfg: DictConfig) -> None:
 
 def main() -> None:
     """Entry point of ``deep-irl-primitives``."""
+    start_command("deep-irl-primitives", "primitives", log)
     _hydra_main()
 
 

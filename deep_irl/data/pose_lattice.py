@@ -34,7 +34,7 @@ from deep_irl.data.base import (
 from deep_irl.data.grid import GridDataset
 from deep_irl.mdp import MOVES_8, StateLatticeMDP, pad_maps
 from deep_irl.mdp.moves import merge_corner_turns, steps_valid
-from deep_irl.mdp.primitives import FEATURE_NAMES, PrimitiveError, PrimitiveSet, parse_primitives
+from deep_irl.mdp.primitives import FEATURE_NAMES, PrimitiveError, PrimitiveSet, parse_primitives, wrap_angle
 from deep_irl.planning import Trajectories
 
 KIND = "lattice_paths"
@@ -160,6 +160,12 @@ class PoseLatticeDataset(Dataset):
         if self.traj_map.shape != (len(self.paths),):
             self._fail("one map index per path is needed", "Fix traj_map.")
         mdp = self.mdp()
+        for b in mdp.dead_end_maps():
+            self._fail(
+                f"map {b}: {mdp.dead_end_reason(b)}",
+                "Use primitives with a smaller turning radius (or reversing ones), a map with more room, or "
+                "leave the map out.",
+            )
         K_, Hp, Wp = mdp.state_shape
         avail = mdp.available.cpu().numpy()
         state = mdp.state_mask.cpu().numpy()
@@ -223,6 +229,71 @@ class PoseLatticeDataset(Dataset):
             goal_poses=sel.per_map(self.goal_poses),
             true_cell_cost=sel.per_map(self.true_cell_cost),
         )
+
+    def with_primitives(self, primitives: PrimitiveSet) -> PoseLatticeDataset:
+        """The same maps and paths driven with another primitive file (e.g. one with more
+        primitives for planning): each step's primitive is matched in ``primitives`` by its start
+        and end heading, end cell and direction (the same swept cells preferred), and the paths
+        are validated again (their swept cells under the new file must be free). A step with no
+        such primitive raises :class:`DatasetError` naming the path, the step and the fix
+        (setting ``primitives``)."""
+        old = self.primitives
+        fix = (
+            "Train with the dataset's own primitives (primitives=null), or rebuild the dataset from the recordings "
+            "with this file (deep-irl-data primitives=FILE)."
+        )
+        if old.n_headings != primitives.n_headings or not np.allclose(
+            wrap_angle(old.heading_angles - primitives.heading_angles), 0.0, atol=1e-6
+        ):
+            raise DatasetError(
+                f"{self.source}: primitives {primitives.source} have {primitives.n_headings} headings "
+                f"{np.round(primitives.heading_angles, 4).tolist()}, the dataset's paths {old.n_headings} "
+                f"{np.round(old.heading_angles, 4).tolist()}. {fix}",
+                ("primitives",),
+            )
+        if abs(old.grid_resolution - primitives.grid_resolution) > 1e-9:
+            raise DatasetError(
+                f"{self.source}: primitives {primitives.source} are for {primitives.grid_resolution:g} m cells, "
+                f"the dataset's maps have {old.grid_resolution:g} m. {fix}",
+                ("primitives",),
+            )
+        match = np.full(len(old), -1, dtype=np.int64)
+        for p in range(len(old)):
+            same = [
+                q
+                for q in range(len(primitives))
+                if primitives.start[q] == old.start[p]
+                and primitives.end[q] == old.end[p]
+                and primitives.reverse[q] == old.reverse[p]
+                and np.array_equal(primitives.end_offset[q], old.end_offset[p])
+            ]
+            swept = {tuple(v) for v in old.swept[p].tolist()}
+            exact = [q for q in same if {tuple(v) for v in primitives.swept[q].tolist()} == swept]
+            if exact or same:
+                match[p] = (exact or same)[0]
+        paths = []
+        for j, path in enumerate(self.paths):
+            new = path.copy()
+            for s, (k, _, _, a) in enumerate(path[:-1].tolist()):
+                p = int(old.table[k, a]) if a < old.table.shape[1] else -1
+                if p < 0:
+                    continue  # stay
+                if match[p] < 0:
+                    dr, dc = (int(v) for v in old.end_offset[p])
+                    raise DatasetError(
+                        f"{self.source}: path {j} step {s} drives primitive {p} (heading {k} -> {int(old.end[p])}, "
+                        f"to the cell {dr:+d} rows, {dc:+d} cols{', reversing' if old.reverse[p] else ''}), which "
+                        f"{primitives.source} does not have. {fix}",
+                        ("primitives",),
+                    )
+                new[s, 3] = primitives.action[match[p]]
+            paths.append(new)
+        try:
+            return dataclasses.replace(self, primitives=primitives, paths=paths)
+        except DatasetError as e:
+            raise DatasetError(
+                f"{e} (with the primitives {primitives.source}) {fix}", ("primitives",)
+            ) from None
 
     # ------------------------------------------------------------------ planner tensors
     def mdp(

@@ -44,7 +44,7 @@ EVAL_SEEDS_START = 100_000
 DRIVER_TARGET_SPEEDS: tuple[float, ...] = (10.0, 15.0, 20.0, 25.0, 30.0)
 """m/s: the ego's ``DiscreteMetaAction`` target speeds in the drivers' experiment, and so the
 lattice's speed layers (V = 5, 150 nodes on 3 lanes). The single source of the setting: collection
-(scripts/collect_drivers.py) and driving (:func:`style_settings`) use it, the datasets record it
+(``deep-irl-collect``) and driving (:func:`style_settings`) use it, the datasets record it
 (``meta.target_speeds``) and ``data.target_speeds`` of conf/data/highway_drivers.yaml mirrors it
 (the loader refuses a file whose speeds differ). Why not highway-fast's 20/25/30: in dense traffic
 (density 1.5) the drivers spend 65-70% of their time below 19.5 m/s, which a lattice that cannot
@@ -78,15 +78,16 @@ def style_settings(
     target_speeds: Sequence[float] | None = DRIVER_TARGET_SPEEDS,
     collisions: str = DRIVER_COLLISIONS,
     lane_changes: str = DRIVER_LANE_CHANGES,
+    traffic: bool = True,
 ) -> HighwaySettings:
-    """``base`` at ``vehicles_density = density``, with the traffic features on, the ego's
-    meta-actions tracking ``target_speeds`` (``action: {type: DiscreteMetaAction, target_speeds}``;
-    None: ``base``'s own action config) and the lattice's ``collisions`` and ``lane_changes``
-    rules."""
+    """``base`` at ``vehicles_density = density``, with the traffic features on (``traffic``), the
+    ego's meta-actions tracking ``target_speeds`` (``action: {type: DiscreteMetaAction,
+    target_speeds}``; None: ``base``'s own action config) and the lattice's ``collisions`` and
+    ``lane_changes`` rules."""
     config = {**dict(base.config), "vehicles_density": float(density)}
     if target_speeds is not None:
         config["action"] = {"type": "DiscreteMetaAction", "target_speeds": [float(v) for v in target_speeds]}
-    return base.replace(config=config, traffic=True, collisions=collisions, lane_changes=lane_changes)
+    return base.replace(config=config, traffic=traffic, collisions=collisions, lane_changes=lane_changes)
 
 
 def drive_style(
@@ -156,11 +157,12 @@ def collect_style(
     target_speeds: Sequence[float] | None = DRIVER_TARGET_SPEEDS,
     collisions: str = DRIVER_COLLISIONS,
     lane_changes: str = DRIVER_LANE_CHANGES,
+    traffic: bool = True,
 ) -> tuple[TTCLatticeDataset, dict]:
     """``episodes`` episodes of ``style`` at each density (seeds seed .. seed + episodes - 1), the
     ego tracking ``target_speeds`` on lattices with the ``collisions`` and ``lane_changes`` rules
-    (:func:`style_settings`; recorded as ``meta.target_speeds``, ``meta.collisions`` and
-    ``meta.lane_changes``).
+    and, with ``traffic``, the traffic node features (:func:`style_settings`; recorded as
+    ``meta.target_speeds``, ``meta.collisions``, ``meta.lane_changes`` and ``meta.traffic``).
 
     Returns the dataset (``extras``: episode, seed, density, step, speed, speed_index, lane,
     crashed, reward, root, root_terminal, ambiguous, unavailable, n_real, grid_shape) and a
@@ -171,7 +173,7 @@ def collect_style(
     crashed_eps: dict[str, list[int]] = {}
     n_ep = 0
     for d in densities:
-        settings = style_settings(d, base, target_speeds, collisions, lane_changes)
+        settings = style_settings(d, base, target_speeds, collisions, lane_changes, traffic)
         crashed_eps[str(float(d))] = []
         for k in range(episodes):
             s = seed + k
@@ -213,7 +215,7 @@ def collect_style(
         "wall_s": time.perf_counter() - t0,
     }
     ds.meta = {
-        "generator": "deep_irl.envs.demos.collect_style (scripts/collect_drivers.py)",
+        "generator": "deep_irl.envs.demos.collect_style (deep-irl-collect)",
         "highway_env_version": getattr(highway_env, "__version__", "unknown"),
         "style": style,
         "driver_model": DRIVER_MODELS.get(style, "deep_irl lattice value iteration (expert_policy)"),
@@ -222,6 +224,7 @@ def collect_style(
         "target_speeds": list(target_speeds_of(env_config)),
         "collisions": collisions,
         "lane_changes": lane_changes,
+        "traffic": bool(traffic),
         "densities": [float(d) for d in densities],
         "seeds": list(range(seed, seed + episodes)),
         "seeds_note": "every density uses these seeds; evaluation seeds start at "

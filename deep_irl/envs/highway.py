@@ -30,6 +30,8 @@ settings under which the lattice-planning expert is measured.
 from __future__ import annotations
 
 import copy
+import os
+import tempfile
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from functools import partial
@@ -174,8 +176,29 @@ EXPERT_SETTINGS = HighwaySettings()
 """The single source of the expert's settings (highway-fast-v0 + :data:`EXPERT_ENV_CONFIG`)."""
 
 
+def quiet_pygame() -> None:
+    """Keep pygame / SDL off the console when highway-env renders (a recorded episode): its
+    banner, the ALSA errors of opening a sound card (driving plays no sound: SDL's dummy audio
+    driver) and the complaint about an unset XDG_RUNTIME_DIR (a private folder of this user's is
+    given). The video driver is left alone: a dummy one renders black frames. Settings the user
+    made are kept."""
+    os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")
+    os.environ.setdefault("SDL_AUDIODRIVER", "dummy")
+    if not os.environ.get("XDG_RUNTIME_DIR"):
+        folder = os.path.join(tempfile.gettempdir(), f"deep-irl-runtime-{os.getuid()}")
+        try:
+            os.makedirs(folder, mode=0o700, exist_ok=True)
+            if os.stat(folder).st_uid != os.getuid():
+                folder = tempfile.mkdtemp(prefix="deep-irl-runtime-")
+        except OSError:
+            return
+        os.environ["XDG_RUNTIME_DIR"] = folder
+
+
 def make_env(settings: HighwaySettings = EXPERT_SETTINGS, render_mode: str | None = None) -> Any:
-    """``gym.make(settings.env_id)`` with ``settings.config`` applied (call ``reset`` next)."""
+    """``gym.make(settings.env_id)`` with ``settings.config`` applied (call ``reset`` next); pygame
+    kept quiet (:func:`quiet_pygame`)."""
+    quiet_pygame()
     import gymnasium as gym
     import highway_env  # noqa: F401  (registers the envs)
 

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import math
 import os
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -58,11 +59,15 @@ def _yaw(q) -> float:
 
 
 def read_bag_poses(
-    path: str | os.PathLike, topic: str | None = None, transform: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    path: str | os.PathLike,
+    topic: str | None = None,
+    transform: tuple[float, float, float] = (0.0, 0.0, 0.0),
+    progress: Callable[[int, int], None] | None = None,
 ) -> RecordedPoses:
     """The poses of ``topic`` (default: the bag's only Odometry / PoseStamped topic) in the map
     frame: p_map = T(transform) p_recorded, with ``transform`` = (x, y, yaw) of the recording frame
-    (e.g. ``odom``) in the map frame."""
+    (e.g. ``odom``) in the map frame. ``progress(done, total)`` is called every 1000 messages of
+    the topic (and at the end)."""
     from rosbags.highlevel import AnyReader
     from rosbags.typesys import Stores, get_typestore
 
@@ -94,10 +99,15 @@ def read_bag_poses(
                 f"{name}: topic {topic!r} is {chosen[0].msgtype}, not one of {POSE_TYPES}. Pick a pose topic."
             )
         rows = []
+        total = sum(int(c.msgcount) for c in chosen)
         for conn, stamp, raw in reader.messages(connections=chosen):
             msg = reader.deserialize(raw, conn.msgtype)
             pose = msg.pose.pose if conn.msgtype == POSE_TYPES[0] else msg.pose
             rows.append((stamp * 1e-9, pose.position.x, pose.position.y, _yaw(pose.orientation)))
+            if progress is not None and len(rows) % 1000 == 0:
+                progress(len(rows), total)
+        if progress is not None:
+            progress(len(rows), total)
     finally:
         reader.close()
     if not rows:
@@ -123,8 +133,14 @@ def snap_to_lattice(
     primitives: PrimitiveSet,
     origin: tuple[float, float] = (0.0, 0.0),
     tolerance_m: float | None = None,
+    window: bool = True,
 ) -> SnappedPath:
-    """The primitive sequence closest to ``poses`` on the map ``passable`` (module docstring)."""
+    """The primitive sequence closest to ``poses`` on the map ``passable`` (module docstring).
+
+    The search runs first on the part of the map around the recording (its bounding box grown by
+    four times the primitives' reach plus the tolerance), so a long drive on a large map stays
+    cheap, and on the whole map when that part is too tight (near its edges a pose can be a dead
+    end that is not one on the map); the steps are in the whole map's cells."""
     passable = np.asarray(passable, dtype=bool)
     H, W = passable.shape
     res = primitives.grid_resolution
@@ -140,6 +156,21 @@ def snap_to_lattice(
             f"{where}: pose {i} ({poses.x[i]:.3g}, {poses.y[i]:.3g}) m is off the {H} x {W} map. "
             "Give the map the robot drove on, or the right transform into its frame."
         )
+    grow = 4 * primitives.margin + int(math.ceil(tol / res)) + 4
+    r0, c0 = max(int(rows.min()) - grow, 0), max(int(cols.min()) - grow, 0)
+    r1, c1 = min(int(rows.max()) + grow + 1, H), min(int(cols.max()) + grow + 1, W)
+    if window and (r0, c0, r1, c1) != (0, 0, H, W):
+        part = np.ascontiguousarray(passable[r0:r1, c0:c1])
+        # the part's lower-left corner in the world: row r1 - 1, column c0 of the map
+        sub_origin = (origin[0] + c0 * res, origin[1] + (H - r1) * res)
+        try:
+            snapped = snap_to_lattice(poses, part, primitives, sub_origin, tol, window=False)
+        except BagError:
+            pass  # too tight there (or truly not drivable): the whole map decides, and names its cells
+        else:
+            snapped.steps[:, 1] += r0
+            snapped.steps[:, 2] += c0
+            return snapped
     K = primitives.n_headings
     heading = lambda yaw: int(np.argmin(np.abs(wrap_angle(primitives.heading_angles - yaw))))  # noqa: E731
     k0, k1 = heading(poses.yaw[0]), heading(poses.yaw[-1])

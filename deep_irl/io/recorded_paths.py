@@ -24,12 +24,14 @@ GOAL_MODES = ("last", "shared", None)
 
 @dataclass
 class RecordedPath:
-    """A path read from CSV: ``xy`` (L, 2) metres, optional ``t`` (L,), the CSV ``lines`` (L,)."""
+    """A recorded path: ``xy`` (L, 2) metres, optional ``t`` (L,), where each point came from
+    (``lines`` (L,): the CSV's line numbers, or a bag's message numbers with ``unit="message"``)."""
 
     xy: np.ndarray
     t: np.ndarray | None
     lines: np.ndarray
     source: str
+    unit: str = "line"
 
 
 def read_path_csv(path: str | os.PathLike, columns: Sequence[str] | None = None) -> RecordedPath:
@@ -126,7 +128,7 @@ def snap_path(ros_map: RosMap, path: RecordedPath, passable: np.ndarray | None =
         x0, y0 = ros_map.origin[:2]
         res = ros_map.resolution
         raise RosMapError(
-            f"{path.source}: line {path.lines[k]}: point ({path.xy[k, 0]:g}, {path.xy[k, 1]:g}) m lies "
+            f"{path.source}: {path.unit} {path.lines[k]}: point ({path.xy[k, 0]:g}, {path.xy[k, 1]:g}) m lies "
             f"outside the map {ros_map.yaml_path} (x in [{x0:g}, {x0 + W * res:g}), "
             f"y in [{y0:g}, {y0 + H * res:g})). Crop the path or use the map it was recorded on."
         )
@@ -137,7 +139,7 @@ def snap_path(ros_map: RosMap, path: RecordedPath, passable: np.ndarray | None =
             k = int(np.argmax(bad))
             r, c = cells[k]
             raise RosMapError(
-                f"{path.source}: line {path.lines[k]}: point ({path.xy[k, 0]:g}, {path.xy[k, 1]:g}) m falls "
+                f"{path.source}: {path.unit} {path.lines[k]}: point ({path.xy[k, 0]:g}, {path.xy[k, 1]:g}) m falls "
                 f"in impassable cell ({r}, {c}) (occupancy {int(ros_map.occupancy[r, c])}) of "
                 f"{ros_map.yaml_path}. The path runs through a wall: fix the recording or the map "
                 "(unknown cells become passable with unknown_passable=True)."
@@ -175,6 +177,7 @@ def densify_cells(
     connectivity: int = 8,
     where: str = "path",
     lines: Sequence[int] | None = None,
+    unit: str = "line",
 ) -> np.ndarray:
     """Consecutive cells -> a path of single valid moves (GridMDP rules).
 
@@ -193,8 +196,8 @@ def densify_cells(
         raise RosMapError(f"{where}: no points. Record at least one point.")
 
     def fail_at(k: int, msg: str) -> None:
-        line = f"line {lines[k]}" if lines is not None else f"point {k}"
-        line0 = f"line {lines[k - 1]}" if lines is not None else f"point {k - 1}"
+        line = f"{unit} {lines[k]}" if lines is not None else f"point {k}"
+        line0 = f"{unit} {lines[k - 1]}" if lines is not None else f"point {k - 1}"
         raise RosMapError(
             f"{where}: the segment from {line0} (cell {tuple(int(v) for v in cells[k - 1])}) to {line} "
             f"(cell {tuple(int(v) for v in cells[k])}) {msg}. The path runs through a wall: fix the "
@@ -203,7 +206,7 @@ def densify_cells(
 
     for k, (r, c) in enumerate(cells):
         if not passable[r, c]:
-            line = f"line {lines[k]}" if lines is not None else f"point {k}"
+            line = f"{unit} {lines[k]}" if lines is not None else f"point {k}"
             raise RosMapError(
                 f"{where}: {line}: cell ({r}, {c}) is impassable. The path runs through a wall: fix the "
                 "recording or the map."
@@ -274,6 +277,8 @@ def ros_map_dataset(
     ``meta["map_entries"] = "one per path"``). ``"shared"``: one map whose goal mask is the set of
     all last cells (a path may not pass through another path's goal). ``None``: one map, no goals.
     The other arguments are those of :func:`map_features` and :func:`read_path_csv`.
+    (``deep-irl-data``, :mod:`deep_irl.io.recordings`, also reads bags and reports instead of
+    refusing what it can cut or leave out.)
     """
     if goal not in GOAL_MODES:
         raise ValueError(f"goal must be one of {GOAL_MODES}, got {goal!r}")
@@ -281,19 +286,48 @@ def ros_map_dataset(
         ros_map = load_ros_map(ros_map)
     if len(csv_paths) == 0:
         raise RosMapError(f"{ros_map.yaml_path}: no path CSV files given. Pass at least one recorded path.")
-    features, passable, names, units = map_features(
-        ros_map, unknown_passable, lethal_threshold, distance_clip, extra_layers, occupancy_channel
-    )
+    settings = {
+        "unknown_passable": unknown_passable,
+        "lethal_threshold": lethal_threshold,
+        "distance_clip": distance_clip,
+        "extra_layers": {k: os.fspath(v) for k, v in (extra_layers or {}).items()},
+        "occupancy_channel": occupancy_channel,
+    }
+    maps = map_features(ros_map, **settings)
+    passable = maps[1]
     trajs = [path_to_cells(ros_map, p, passable, connectivity, columns) for p in csv_paths]
     sources = [os.fspath(p) for p in csv_paths]
     for src, cells in zip(sources, trajs, strict=True):
-        last = tuple(int(v) for v in cells[-1])
-        seen = [k for k in range(len(cells) - 1) if tuple(cells[k]) == last]
-        if goal is not None and seen:
+        k = goal_revisit(cells)
+        if goal is not None and k is not None:
             raise RosMapError(
-                f"{src}: the path visits its last cell {last} already at step {seen[0]}; as the goal it may "
-                "only be reached at the end. Trim the recording or build the dataset with goal=None."
+                f"{src}: the path visits its last cell {tuple(int(v) for v in cells[-1])} already at step {k}; as "
+                "the goal it may only be reached at the end. Trim the recording or build the dataset with goal=None."
             )
+    return assemble_grid_dataset(ros_map, maps, settings, trajs, sources, goal, connectivity)
+
+
+def goal_revisit(cells: np.ndarray) -> int | None:
+    """The first step at which a path is at its last cell before its end (None: it is not)."""
+    last = tuple(int(v) for v in cells[-1])
+    seen = [k for k in range(len(cells) - 1) if tuple(int(v) for v in cells[k]) == last]
+    return seen[0] if seen else None
+
+
+def assemble_grid_dataset(
+    ros_map: RosMap,
+    maps: tuple[np.ndarray, np.ndarray, list[str], list[str]],
+    settings: Mapping,
+    trajs: Sequence[np.ndarray],
+    sources: Sequence[str],
+    goal: str | None,
+    connectivity: int = 8,
+    meta_extra: Mapping | None = None,
+) -> GridDataset:
+    """The :class:`GridDataset` of cell paths ``trajs`` on ``ros_map`` (``maps``: what
+    :func:`map_features` returned with ``settings``), with the goals ``goal`` says
+    (:func:`ros_map_dataset`) and the map's provenance in ``meta``."""
+    features, passable, names, units = maps
     goals = None
     if goal == "last":
         n_maps = len(trajs)
@@ -327,14 +361,11 @@ def ros_map_dataset(
         "occupied_thresh": ros_map.occupied_thresh,
         "free_thresh": ros_map.free_thresh,
         "origin_yaw": ros_map.origin[2],
-        "unknown_passable": unknown_passable,
-        "lethal_threshold": lethal_threshold,
-        "distance_clip": distance_clip,
-        "occupancy_channel": occupancy_channel,
-        "extra_layers": {k: os.fspath(v) for k, v in (extra_layers or {}).items()},
-        "paths": sources,
+        **settings,
+        "paths": list(sources),
         "goal": goal,
         "map_entries": "one per path" if goal == "last" else "one",
+        **dict(meta_extra or {}),
     }
     return GridDataset(
         features=[features] * n_maps,

@@ -267,6 +267,42 @@ class PrimitiveSet:
         """The largest |offset| of any swept cell (cells)."""
         return int(max((np.abs(s).max() for s in self.swept), default=0))
 
+    def collinear_features(self) -> dict:
+        """Which primitive features the data cannot tell apart, over this file's primitives:
+        ``{"folded": {name: (into, ratio)}, "absent": [names]}``. A feature equal to ``ratio`` times
+        an earlier one on every primitive is folded into it (8 headings: every turn changes the
+        heading by pi/4, so heading_change = 0.785 x turn and only w_turn + 0.785 w_heading_change,
+        the cost of one turn, is learned); a feature no primitive has (reverse, in a forward-only
+        file) is absent."""
+        F = self.features
+        absent = [n for j, n in enumerate(FEATURE_NAMES) if not np.any(F[:, j])]
+        folded: dict[str, tuple[str, float]] = {}
+        for j, name in enumerate(FEATURE_NAMES):
+            if name in absent:
+                continue
+            for i in range(j):
+                if FEATURE_NAMES[i] in absent or FEATURE_NAMES[i] in folded:
+                    continue
+                base = F[:, i]
+                ratio = float(F[:, j] @ base / (base @ base))
+                if ratio > 0 and np.allclose(F[:, j], ratio * base, rtol=1e-9, atol=1e-9):
+                    folded[name] = (FEATURE_NAMES[i], ratio)
+                    break
+        return {"folded": folded, "absent": absent}
+
+    def penalty_costs(self, weights: dict[str, float]) -> dict[str, float]:
+        """The learned penalties ``weights`` (by feature name) as the costs the data identifies
+        (:meth:`collinear_features`): folded features added into the one they follow (``turn``:
+        the cost of one turn, heading change included), absent ones left out. The planner's cost
+        w . phi(p) of every primitive is unchanged."""
+        info = self.collinear_features()
+        out = {
+            n: float(weights[n]) for n in FEATURE_NAMES if n not in info["absent"] and n not in info["folded"]
+        }
+        for name, (into, ratio) in info["folded"].items():
+            out[into] += ratio * float(weights[name])
+        return out
+
     def to_json(self) -> dict:
         return {
             "version": self.version,

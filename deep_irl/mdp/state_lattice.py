@@ -130,6 +130,24 @@ class StateLatticeMDP:
         self.choice_mask = (self.available & live) | (~live & first)
         self._blocked = ~self.available  # cached: the operators mask with it every step
 
+    def dead_end_maps(self) -> list[int]:
+        """The maps that have passable cells but no state: every pose on them is a dead end."""
+        has_cell = self.passable.reshape(self.batch_size, -1).any(1)
+        has_state = self.state_mask.reshape(self.batch_size, -1).any(1)
+        return [int(b) for b in (has_cell & ~has_state).nonzero().flatten().tolist()]
+
+    def dead_end_reason(self, b: int) -> str:
+        """Why map ``b`` has no state, in words (for the messages of the layers above)."""
+        p = self.primitives
+        n = int(self.passable[b].sum())
+        reverse = "" if p.reverse.any() else ", and none of them reverses"
+        return (
+            f"no pose can keep driving: in every heading, each of its {n} passable cells is a dead end for "
+            f"the {len(p)} primitives of {p.source} (every primitive sequence from it runs into an impassable "
+            f"cell or off the map within a few steps: the free space is narrower than these primitives need "
+            f"to turn round, a {p.turning_radius:g} m turning radius, {p.margin} cells of reach{reverse})"
+        )
+
     # ------------------------------------------------------------------ shape and device
     @property
     def batch_size(self) -> int:
