@@ -16,8 +16,9 @@ from __future__ import annotations
 import torch
 
 from deep_irl.planning.bellman import MDPLike, normalize_reward
+from deep_irl.planning.checks import check_goals_reachable
 from deep_irl.planning.soft_vi import soft_value_iteration
-from deep_irl.planning.starts import Starts, as_starts
+from deep_irl.planning.starts import Probes, Starts, as_starts
 from deep_irl.planning.trajectories import Trajectories
 from deep_irl.planning.visitation import expected_visitation, log_partition
 
@@ -29,8 +30,15 @@ class _LogPartition(torch.autograd.Function):
     def forward(ctx, reward, mdp, starts, horizon, gamma, plan_kwargs, out):  # noqa: D401
         sa = reward.ndim == len(mdp.state_shape) + 2
         with torch.no_grad():
-            plan = soft_value_iteration(mdp, reward.detach(), horizon=horizon, gamma=gamma, **plan_kwargs)
+            # Finite horizon: the backward pass records V_t at the start entries itself (a plan
+            # that keeps only checkpoints then needs no recomputation for log Z).
+            probes = None if horizon is None else Probes(starts.batch, starts.state, starts.time)
+            plan = soft_value_iteration(
+                mdp, reward.detach(), horizon=horizon, gamma=gamma, probes=probes, **plan_kwargs
+            )
             logz = log_partition(plan, starts)
+            if bool(torch.isneginf(logz).any()):  # reach_goal from a start that reaches no goal
+                check_goals_reachable(plan, starts.batch, starts.state, starts.time, "start entry")
             visits = expected_visitation(plan, starts, per_action=sa)
         ctx.save_for_backward(visits)
         out["plan"], out["visitation"] = plan, visits
@@ -76,7 +84,7 @@ def maxent_loss(
     details: dict = {}
     logz = _LogPartition.apply(reward, mdp, starts, horizon, gamma, plan_kwargs, details)
     expert = expert_visitation.to(reward.dtype)
-    per_map = logz - (expert * reward).reshape(reward.shape[0], -1).sum(1)
+    per_map = logz - (expert * reward).flatten(1).sum(1)
     if reduction == "sum":
         loss = per_map.sum()
     elif reduction == "mean":
@@ -127,6 +135,10 @@ def demo_log_likelihood(
         raise ValueError(f"demonstration {i} continues after reaching a terminal state")
 
     values = plan.values
+    if plan.horizon is not None:  # reach_goal: a demonstration from a start that reaches no goal
+        check_goals_reachable(
+            plan, demos.batch, demos.states[:, 0], demos.start_times(plan.horizon), "demonstration"
+        )
     if plan.horizon is None:
         v_now = values.reshape(B, -1)[b, s]
         v_next_table = values.reshape(B, -1)

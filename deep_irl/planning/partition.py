@@ -29,11 +29,20 @@ overflow (|r| in the hundreds), and marks the maps that fail; the dispatcher
 Each step is one fused weighted sum: the grid stencil kernels (:mod:`deep_irl.planning.grid_kernels`)
 or the MDP's own ``expect_sum`` / ``push_weighted`` (one multiply-add per motion primitive on a
 state lattice, a gather on a tabular MDP).
+
+Memory (:mod:`deep_irl.planning.checkpoints`): within a budget ``memory_gb`` the backward pass keeps
+every k-th Z slice with its block's offsets (a checkpoint); the forward pass recomputes one
+segment at a time from the checkpoint at its end, with the checkpoint's edge weights rebuilt from
+its offsets (E_a(s) = base_a(s) exp(o(next_a(s)) - o(s)), one exp per edge per segment). The
+result equals the stored recursion's to float rounding. ``probes`` (:class:`Probes`) are V_t at
+given points, recorded by the backward pass itself (log Z at time-indexed starts, the values a
+likelihood needs) whatever is kept.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from collections.abc import Callable
+from dataclasses import dataclass, field
 
 import torch
 import torch.nn.functional as F
@@ -41,9 +50,10 @@ import torch.nn.functional as F
 from deep_irl.mdp import GridMDP, StateLatticeMDP, TabularMDP
 from deep_irl.planning import grid_kernels as gk
 from deep_irl.planning.bellman import MDPLike, is_state_reward
+from deep_irl.planning.checkpoints import SegmentCache, checkpoint_stride, checkpoint_times
 from deep_irl.planning.forward import forward
 from deep_irl.planning.plan import Fallback, SoftPlan
-from deep_irl.planning.starts import Starts, select_starts
+from deep_irl.planning.starts import Probes, Starts, select_starts
 
 # Smallest Z we trust: far above the subnormal range, with headroom for a few steps of decay.
 _TINY = {torch.float32: 2.0**-100, torch.float64: 2.0**-1000}
@@ -68,51 +78,340 @@ def applicable(mdp: MDPLike, reward: torch.Tensor, horizon: int | None, gamma: f
     return True, ""
 
 
-@dataclass
-class ZState:
-    """The stored partition-form recursion of one batch.
+def block_index(t: int, horizon: int) -> int:
+    """The block of offsets Z_t is stored in (block 0 from T down to T - 8, then one per 8 steps)."""
+    return 0 if t >= horizon - 1 else (horizon - 1 - t) // BLOCK
 
-    ``zhat[t]`` (B, *state) is Z_t in units exp(logscale[t] + offsets[block[t]]): a per-map log
-    scale (B,) and per-state float64 offsets (B, *state) that change every :data:`BLOCK` steps, so
-    V_t = log zhat[t] + logscale[t] + offsets[block[t]]. ``norm[t]`` (B,) is the per-map divisor
-    m_t of step t. Step t reads Z_{t+1} in the units of ``block_of_step[t]``: ``zhat[t + 1]``
-    inside a block, and at a block's first step the states where Z_{t+1} > 0 (the new offsets
-    absorb it: o_new = o_old + log zhat[t + 1]). ``w_live`` = exp(r - max r) on live states for a
-    state reward, the live-state indicator for a state-action reward. ``last_w``: the edge weights
-    of the last block (step 0's), (A, B, H, W) for a grid (the move weights of
-    :func:`move_weights` times exp(o(s + m_a) - o(s))), (B, A, *state) for
-    the other MDPs (exp(r(s, a) - max r) for a state-action reward, or 1 for a state reward, on
-    the actions a live state can choose, times exp(o(next_a(s)) - o(s))); both passes renew the
-    weights from block to block by ratios of the absorbed Z (:func:`grid_kernels.renew_weights`,
-    ``scale_by_successor``), never from the offsets with an exp.
-    On a grid ``zhat[t]`` are the interiors of a store zero-padded by one cell (each step reads
-    its successors' shifted views directly). For the other MDPs ``zhat[t]`` are interior views of
-    a zero-padded store (``mdp.pad_states``) and hold 1 instead of 0 off the states (no weight reads them; a forward pass can divide by
-    Z_t without a guard).
+
+# ---------------------------------------------------------------------- the backward recursion
+@dataclass
+class _Cursor:
+    """The recursion entering step ``t - 1``: Z_t (``zp``, a padded slice) in the units of block
+    ``j`` (float64 offsets ``o``), that block's edge weights, and the goals' Z in its units."""
+
+    t: int
+    zp: torch.Tensor
+    weights: torch.Tensor
+    j: int
+    o: torch.Tensor
+    goal_ref: torch.Tensor | float = 0.0
+    goal_block: torch.Tensor | None = None
+
+
+@dataclass
+class _Record:
+    """What the backward pass records per step (small: (T + 1, B) or lists)."""
+
+    norm: torch.Tensor  # (T + 1, B) the per-map divisor m_t of step t
+    logscale: torch.Tensor  # (T + 1, B) float64 L_t
+    block: list[int]  # block of Z_t
+    block_of_step: list[int]  # block whose units step t reads Z_{t+1} in
+    opened: dict[int, int] = field(default_factory=dict)  # block -> the step that opened it
+
+
+class _Recursion:
+    """One plan's constants, and backward steps from any :class:`_Cursor`."""
+
+    def __init__(self, mdp: MDPLike, reward: torch.Tensor, horizon: int, compile: bool) -> None:
+        self.mdp, self.T, self.compile = mdp, horizon, compile
+        self.dtype = dtype = reward.dtype
+        self.B = B = mdp.batch_size
+        self.bshape = bshape = (B, *([1] * len(mdp.state_shape)))
+        self.mask = mask = mdp.state_mask
+        self.device = mask.device
+        live = mask & ~mdp.terminal
+        self.grid = grid = isinstance(mdp, GridMDP)
+        self.state_reward = state_reward = is_state_reward(mdp, reward)
+        if state_reward:
+            rmax = reward.masked_fill(~mask, float("-inf")).reshape(B, -1).amax(1)
+            rmax = torch.where(torch.isfinite(rmax), rmax, torch.zeros_like(rmax))
+            w = torch.exp(reward - rmax.view(bshape)).masked_fill(~mask, 0.0)
+            self.w_live = w.masked_fill(mdp.terminal, 0.0)
+            self.goal_log = reward.to(torch.float64) - rmax.to(torch.float64).view(
+                bshape
+            )  # log exp(r(g) - rmax)
+            base = None if grid else (mdp.available & live.unsqueeze(1)).to(dtype)
+        else:
+            # exp(r(s, a)) on the actions a live state can choose; a terminal state's arrival value is 0.
+            avail = mdp.available & live.unsqueeze(1)
+            rmax = reward.masked_fill(~avail, float("-inf")).reshape(B, -1).amax(1)
+            rmax = torch.where(torch.isfinite(rmax), rmax, torch.zeros_like(rmax))
+            sa_shape = (B, 1, *([1] * len(mdp.state_shape)))
+            base = torch.where(avail, torch.exp(reward - rmax.view(sa_shape)), torch.zeros_like(reward))
+            self.w_live = live.to(dtype)
+            self.goal_log = -rmax.to(torch.float64).view(bshape).expand(mask.shape)
+        self.has_goals = bool(mdp.terminal.any())
+        self.rmax64 = rmax.to(torch.float64).view(bshape)
+        if grid:
+            self.value_step = gk.maybe_compiled(gk.z_value_step, compile)
+            self.not_state = ~mask
+            self.moves = tuple(mdp.moves)
+            self.base = move_weights(mdp, dtype)  # block 0: all offsets 0, E_a = the move weights
+            H, W = mdp.state_shape
+            self.slice_shape = (B, H + 2, W + 2)
+        else:
+            self.base = base
+            self.not_state = (~mask).to(dtype)
+            self.slice_shape = (B, *mdp.pad_states(mask[:1].to(dtype)).shape[1:])
+            self.scratch = torch.empty(mask.shape, dtype=dtype, device=self.device)
+
+    # ------------------------------------------------------------------ slices
+    @property
+    def slice_bytes(self) -> int:
+        n = 1
+        for s in self.slice_shape:
+            n *= s
+        return n * self.dtype.itemsize
+
+    def interior(self, zp: torch.Tensor) -> torch.Tensor:
+        """The (B, *state) interior of a padded slice."""
+        if self.grid:
+            return zp[:, 1:-1, 1:-1]
+        return _interior(self.mdp, zp)
+
+    def empty_slices(self, n: int) -> torch.Tensor:
+        """(n, *slice) with a zero border (every step writes the whole interior)."""
+        store = torch.empty((n, *self.slice_shape), dtype=self.dtype, device=self.device)
+        m = 1 if self.grid else self.mdp.margin
+        if m:
+            for border in (store[..., :m, :], store[..., -m:, :], store[..., :, :m], store[..., :, -m:]):
+                border.zero_()
+        return store
+
+    def top(self, zp: torch.Tensor) -> _Cursor:
+        """The cursor at T: Z_T = 1 on the states (grid: 0 off them; other MDPs: 1 everywhere, as
+        no weight reads non-states and the forward pass can divide by Z without a guard)."""
+        z = self.interior(zp)
+        if self.grid:
+            z.copy_(self.mask)
+        else:
+            z.fill_(1.0)
+        goal_block = torch.exp(self.goal_log).masked_fill(~self.mdp.terminal, 0.0) if self.has_goals else None
+        o = torch.zeros(self.mask.shape, dtype=torch.float64, device=self.device)
+        return _Cursor(self.T, zp, self.base.clone(), 0, o, 0.0, goal_block)
+
+    def resume(self, t: int, zp: torch.Tensor, o: torch.Tensor, rec: _Record) -> _Cursor:
+        """The cursor at a checkpoint t (Z_t ``zp`` in the units of offsets ``o``): the edge
+        weights and the goals' Z of its block rebuilt from the offsets."""
+        if t == self.T:
+            return self.top(zp)
+        j = rec.block[t]
+        goal_ref: torch.Tensor | float = 0.0
+        goal_block = None
+        if self.has_goals:
+            goal_ref = rec.logscale[rec.opened[j] + 1].view(self.bshape) if j > 0 else 0.0
+            goal_block = torch.exp(self.goal_log - o - goal_ref).masked_fill(~self.mdp.terminal, 0.0)
+        return _Cursor(t, zp, self.weights_from_offsets(o), j, o, goal_ref, goal_block)
+
+    def weights_from_offsets(self, o: torch.Tensor) -> torch.Tensor:
+        """E_a(s) = base_a(s) exp(o(next_a(s)) - o(s)): the edge weights of a block with offsets o
+        (what the in-place renewals of the backward pass arrive at, to float rounding)."""
+        if self.grid:
+            H, W = self.mdp.state_shape
+            op = F.pad(o, (1, 1, 1, 1))
+            views = gk._views(op, self.moves, H, W, +1)
+            diff = torch.stack([v - o for v in views])  # (A, B, H, W) float64
+        else:
+            diff = self.mdp.expect(o) - o.unsqueeze(1)  # (B, A, *state)
+        e = torch.exp(diff.masked_fill(self.base == 0, 0.0)).to(self.dtype)
+        return e.mul_(self.base)
+
+    # ------------------------------------------------------------------ steps
+    def run(
+        self,
+        cur: _Cursor,
+        t_stop: int,
+        rec: _Record,
+        slot: Callable[[int], torch.Tensor],
+        *,
+        main: bool = False,
+        keep_offsets: Callable[[int], bool] = lambda j: False,
+        offsets: dict[int, torch.Tensor] | None = None,
+        probe: Callable[[int, torch.Tensor, torch.Tensor], None] | None = None,
+    ) -> tuple[_Cursor, torch.Tensor | None]:
+        """Backward steps t = cur.t - 1 .. t_stop from ``cur``, each Z_t written into ``slot(t)``.
+
+        ``main``: the first pass (it also computes L_t with goals, checks the float range and stops
+        early when every map is out of it; returns the per-map ``ok``); else a recomputation (the
+        record's L_t are read). Offsets of the blocks opened here go into ``offsets`` when
+        ``keep_offsets(j)``. ``probe(t, z_t, o)`` sees every new slice.
+        """
+        mdp, B, bshape, dtype = self.mdp, self.B, self.bshape, self.dtype
+        T, grid, has_goals = self.T, self.grid, self.has_goals
+        weights, j, o = cur.weights, cur.j, cur.o
+        zp, goal_ref, goal_block = cur.zp, cur.goal_ref, cur.goal_block
+        ok = torch.ones(B, dtype=torch.bool, device=self.device) if main else None
+        tiny = _TINY[dtype]
+        smallest: list[torch.Tensor] = []  # per step and map, the smallest Z on a state
+        for t in range(cur.t - 1, t_stop - 1, -1):
+            z_next = self.interior(zp)
+            z_next_padded = zp
+            new_block = t < T - 1 and (T - 1 - t) % BLOCK == 0
+            if new_block:
+                # A new block: absorb Z_{t+1} into per-state offsets, so that no state drifts out of
+                # range however far it falls behind the map's best over the horizon.
+                pos = z_next > 0
+                o = torch.add(o, torch.log(torch.where(pos, z_next, 1.0)))  # float64 + float32
+                j += 1
+                rec.opened[j] = t
+                if offsets is not None and keep_offsets(j):
+                    offsets[j] = o
+                if grid:
+                    # E_new = E_old * Z_{t+1}(s + m_a) / Z_{t+1}(s) (= exp(o_new(s + m_a) - o_new(s))).
+                    gk.renew_weights(weights, z_next, _inverse(z_next), self.moves)
+                    if main:
+                        ok &= torch.isfinite(weights.amax((0, 2, 3)))  # E >= 0: NaN/inf show in the max
+                else:
+                    # E_new(s, a) = E_old(s, a) * Z_{t+1}(next_a(s)) / Z_{t+1}(s): no exp.
+                    mdp.scale_by_successor(weights, zp, _inverse(z_next), padded=True)
+                    if main:
+                        ok &= torch.isfinite(weights.reshape(B, -1).amax(1))
+                z_next = pos.to(dtype)
+                if grid:
+                    z_next_padded = F.pad(z_next, (1, 1, 1, 1))
+                if has_goals:
+                    goal_ref = rec.logscale[t + 1].view(bshape)
+                    goal_block = torch.exp(self.goal_log - o - goal_ref).masked_fill(~mdp.terminal, 0.0)
+            rec.block_of_step[t] = j
+            goal_term = None
+            if has_goals:
+                # Terminal states hold exp(r(g)); in this step's units exp(rmax + L_{t+1} + o(g)).
+                goal_term = (goal_block * torch.exp(goal_ref - rec.logscale[t + 1].view(bshape))).to(dtype)
+            out = slot(t)
+            zt = self.interior(out)
+            if grid:
+                y, m, low = self.value_step(
+                    z_next_padded, self.w_live, goal_term, self.not_state, self.moves, weights, zt
+                )
+            else:
+                y = self.scratch
+                if new_block:
+                    mdp.expect_sum(z_next, weights, out=y)
+                else:
+                    mdp.expect_sum(zp, weights, out=y, padded=True)
+                if self.state_reward:
+                    y.mul_(self.w_live)
+                if goal_term is not None:
+                    y.add_(goal_term)
+                m = y.reshape(B, -1).amax(1)
+                m = torch.where(m > 0, m, torch.ones_like(m))
+                # Z_t = Y_t / m_t on the states and 1 elsewhere, in one pass into the padded store.
+                y = torch.addcmul(self.not_state, y, m.reciprocal().view(bshape), out=zt)
+                low = y.amin(tuple(range(1, y.ndim)))  # (non-states: 1, never below a state's max)
+            rec.norm[t] = m
+            rec.block[t] = j
+            if main:
+                if has_goals:  # the goal term reads L_{t+1} in the loop; else L is summed at the end
+                    rec.logscale[t] = (
+                        self.rmax64.view(B) + rec.logscale[t + 1] + torch.log(m).to(torch.float64)
+                    )
+                smallest.append(low)
+                if t % 16 == 0 and not bool((ok & (torch.stack(smallest) >= tiny).all(0)).any()):
+                    return cur, torch.zeros_like(ok)  # every map is out of range already: stop early
+            if probe is not None:
+                probe(t, zt, o)
+            zp = out
+        if main:
+            ok &= (torch.stack(smallest) >= tiny).all(0) if smallest else ok
+        return _Cursor(t_stop, zp, weights, j, o, goal_ref, goal_block), ok
+
+
+# ---------------------------------------------------------------------- the stored state
+@dataclass
+class _Segment:
+    """Z_t for t0 <= t <= t1 (padded slices), the offsets of their blocks, and the edge weights of
+    step t0's block (where a forward pass over the segment starts)."""
+
+    t0: int
+    t1: int
+    slices: dict[int, torch.Tensor]
+    offsets: dict[int, torch.Tensor]
+    weights: torch.Tensor
+
+
+class ZState:
+    """The partition-form recursion of one batch, all of it or its checkpoints (module docstring).
+
+    ``zhat(t)`` (B, *state) is Z_t in units exp(logscale[t] + offsets of block[t]): a per-map log
+    scale (B,) and per-state float64 offsets (B, *state) that change every :data:`BLOCK` steps,
+    so V_t = log zhat + logscale[t] + offsets. ``norm[t]`` (B,) is the per-map divisor m_t of step
+    t. Step t reads Z_{t+1} in the units of ``block_of_step[t]``: ``zhat(t + 1)`` inside a block,
+    and at a block's first step the states where Z_{t+1} > 0 (the new offsets absorb it).
+    ``w_live`` = exp(r - max r) on live states for a state reward, the live-state indicator for a
+    state-action reward. On a grid the slices are zero-padded by one cell (each step reads its
+    successors' shifted views directly); for the other MDPs by ``mdp.pad_states``, and they hold 1
+    instead of 0 off the states (no weight reads them; a forward pass can divide by Z_t without a
+    guard). ``stride``: None when every slice is kept, else the steps between checkpoints.
     """
 
-    zhat: list[torch.Tensor]
-    w_live: torch.Tensor
-    norm: torch.Tensor
-    logscale: torch.Tensor
-    offsets: list[torch.Tensor]
-    block: list[int]
-    block_of_step: list[int]
-    last_w: torch.Tensor
-    padded: list[torch.Tensor] | None = None
+    def __init__(
+        self,
+        rec: _Record,
+        recursion: _Recursion,
+        stride: int | None,
+        slices: dict[int, torch.Tensor],
+        offsets: dict[int, torch.Tensor],
+        last_w: torch.Tensor | None,
+    ) -> None:
+        self.rec, self.recursion, self.stride = rec, recursion, stride
+        self.T = recursion.T
+        self.w_live = recursion.w_live
+        self.norm, self.logscale = rec.norm, rec.logscale
+        self.block, self.block_of_step = rec.block, rec.block_of_step
+        self._kept, self._kept_offsets = slices, offsets
+        if stride is None:
+            whole = _Segment(0, self.T, slices, offsets, last_w)
+            self._cache = SegmentCache(self.T, None, lambda t0, t1: whole)
+        else:
+            self._cache = SegmentCache(self.T, stride, self._recompute)
+
+    @property
+    def segments(self) -> list[tuple[int, int]]:
+        return self._cache.spans
+
+    def segment(self, t: int) -> _Segment:
+        """The segment holding step t (recomputed from its checkpoint when not in memory)."""
+        return self._cache.get(t)
+
+    def _recompute(self, t0: int, t1: int) -> _Segment:
+        R, rec = self.recursion, self.rec
+        store = R.empty_slices(t1 - t0)
+        slices = {t1: self._kept[t1]}
+        slices.update({t0 + i: store[i] for i in range(t1 - t0)})
+        o1 = self._kept_offsets[rec.block[t1]] if t1 < self.T else None
+        cur = R.resume(t1, self._kept[t1], o1, rec) if t1 < self.T else R.top(self._kept[t1])
+        offsets = {cur.j: cur.o}
+        cur, _ = R.run(cur, t0, rec, slices.__getitem__, keep_offsets=lambda j: True, offsets=offsets)
+        return _Segment(t0, t1, slices, offsets, cur.weights)
+
+    def padded(self, t: int) -> torch.Tensor:
+        if t in self._kept:
+            return self._kept[t]
+        return self.segment(t).slices[t]
+
+    def zhat(self, t: int) -> torch.Tensor:
+        return self.recursion.interior(self.padded(t))
+
+    def offsets_of(self, t: int) -> torch.Tensor:
+        """The float64 offsets Z_t is stored in units of."""
+        j = self.block[t]
+        if j in self._kept_offsets:
+            return self._kept_offsets[j]
+        return self.segment(t).offsets[j]
+
+    def read(self, t: int) -> torch.Tensor:
+        """Z_{t+1} as step t reads it (see the class docstring)."""
+        z = self.zhat(t + 1)
+        if self.block_of_step[t] != self.block[t + 1]:
+            return (z > 0).to(z.dtype)
+        return z
 
     def read_padded(self, mdp, t: int) -> torch.Tensor:
         """:meth:`read` zero-padded by ``mdp.pad_states`` (lattices and tables)."""
         if self.block_of_step[t] != self.block[t + 1]:
-            return mdp.pad_states((self.zhat[t + 1] > 0).to(self.zhat[t + 1].dtype))
-        return self.padded[t + 1]
-
-    def read(self, t: int) -> torch.Tensor:
-        """Z_{t+1} as step t reads it (see the class docstring)."""
-        z = self.zhat[t + 1]
-        if self.block_of_step[t] != self.block[t + 1]:
-            return (z > 0).to(z.dtype)
-        return z
+            z = self.zhat(t + 1)
+            return mdp.pad_states((z > 0).to(z.dtype))
+        return self.padded(t + 1)
 
 
 class PartitionPlan(SoftPlan):
@@ -134,8 +433,9 @@ class PartitionPlan(SoftPlan):
     def _own_values(self, t: int) -> torch.Tensor:
         z, mask = self.z, self.mdp.state_mask
         bshape = (self.mdp.batch_size, *([1] * len(self.mdp.state_shape)))
-        units = z.logscale[t].view(bshape).to(torch.float64) + z.offsets[z.block[t]]
-        v = torch.log(z.zhat[t].masked_fill(~mask, 1.0)) + units.to(z.zhat[t].dtype)
+        zt = z.zhat(t)
+        units = z.logscale[t].view(bshape).to(torch.float64) + z.offsets_of(t)
+        v = torch.log(zt.masked_fill(~mask, 1.0)) + units.to(zt.dtype)
         return v.masked_fill(~mask, 0.0)
 
     def _step_values(self, t: int) -> torch.Tensor:
@@ -176,199 +476,139 @@ def _inverse(z: torch.Tensor) -> torch.Tensor:
     return torch.where(z > 0, z.reciprocal(), torch.zeros_like(z))
 
 
+def memory_stride(recursion: _Recursion, memory_gb: float | None) -> int | None:
+    """The checkpoint stride for a budget: a step keeps a Z slice and (every :data:`BLOCK`
+    steps) float64 offsets; a checkpoint a slice and its block's offsets."""
+    s = recursion.slice_bytes
+    cells = s // recursion.dtype.itemsize
+    return checkpoint_stride(recursion.T, s + 8 * cells / BLOCK, s + 8 * cells, memory_gb, multiple=BLOCK)
+
+
 def plan(
-    mdp: MDPLike, reward: torch.Tensor, horizon: int, compile: bool = False
+    mdp: MDPLike,
+    reward: torch.Tensor,
+    horizon: int,
+    compile: bool = False,
+    *,
+    memory_gb: float | None = None,
+    probes: Probes | None = None,
 ) -> tuple[PartitionPlan | None, torch.Tensor]:
     """Finite-horizon soft VI in rescaled Z-space.
 
     Returns ``(plan, ok)``: ``ok`` (B,) bool marks the maps whose every stored Z and every edge
     weight stayed in the float range; ``plan`` is None when no map did. Values and visitations of
-    maps with ``ok == False`` are not to be used (the caller replans them).
+    maps with ``ok == False`` are not to be used (the caller replans them). ``memory_gb``: the
+    budget for kept slices (None: keep all); ``probes``: V_t to record (``plan.probed``).
     """
-    dtype = reward.dtype
-    B = mdp.batch_size
-    bshape = (B, *([1] * len(mdp.state_shape)))
-    mask = mdp.state_mask
-    live = mask & ~mdp.terminal
-    grid = isinstance(mdp, GridMDP)
-    state_reward = is_state_reward(mdp, reward)
-    action_w = None
-    if state_reward:
-        rmax = reward.masked_fill(~mask, float("-inf")).reshape(B, -1).amax(1)
-        rmax = torch.where(torch.isfinite(rmax), rmax, torch.zeros_like(rmax))
-        w = torch.exp(reward - rmax.view(bshape)).masked_fill(~mask, 0.0)
-        w_live = w.masked_fill(mdp.terminal, 0.0)
-        goal_log = reward.to(torch.float64) - rmax.to(torch.float64).view(bshape)  # log exp(r(g) - rmax)
-        if not grid:
-            action_w = (mdp.available & live.unsqueeze(1)).to(dtype)
+    R = _Recursion(mdp, reward, horizon, compile)
+    B, T = R.B, horizon
+    rec = _Record(
+        reward.new_ones((T + 1, B)),
+        torch.zeros(T + 1, B, dtype=torch.float64, device=R.device),
+        [0] * (T + 1),
+        [0] * T,
+    )
+    stride = memory_stride(R, memory_gb)
+    kept: dict[int, torch.Tensor] = {}
+    kept_offsets: dict[int, torch.Tensor] = {}
+    if stride is None:
+        store = R.empty_slices(T + 1)
+        kept = {t: store[t] for t in range(T + 1)}
+        slot = kept.__getitem__
+        keep_block = lambda j: True  # noqa: E731
     else:
-        # exp(r(s, a)) on the actions a live state can choose; a terminal state's arrival value is 0.
-        avail = mdp.available & live.unsqueeze(1)
-        rmax = reward.masked_fill(~avail, float("-inf")).reshape(B, -1).amax(1)
-        rmax = torch.where(torch.isfinite(rmax), rmax, torch.zeros_like(rmax))
-        sa_shape = (B, 1, *([1] * len(mdp.state_shape)))
-        action_w = torch.where(avail, torch.exp(reward - rmax.view(sa_shape)), torch.zeros_like(reward))
-        w_live = live.to(dtype)
-        goal_log = -rmax.to(torch.float64).view(bshape).expand(mask.shape)
-    has_goals = bool(mdp.terminal.any())
-    rmax64 = rmax.to(torch.float64).view(bshape)
+        ckpt = set(checkpoint_times(T, stride))
+        ring = R.empty_slices(2)
+        ckpt_blocks = {block_index(c, T) for c in ckpt}
+        keep_block = ckpt_blocks.__contains__
 
-    tiny = _TINY[dtype]
-    zhat: list[torch.Tensor] = [None] * (horizon + 1)  # type: ignore[list-item]
-    if grid:
-        value_step = gk.maybe_compiled(gk.z_value_step, compile)
-        not_state = ~mask
-        moves = tuple(mdp.moves)
-        weights = move_weights(mdp, dtype)  # block 0: all offsets 0, E_a = the move weights; renewed in place
-        # Z_t is stored zero-padded by one cell, so each step reads its successors' shifted views
-        # directly (no per-step pad); zhat[t] are the interiors.
-        H, W = mdp.state_shape
-        grid_store = torch.empty((horizon + 1, B, H + 2, W + 2), dtype=dtype, device=mask.device)
-        for border in (
-            grid_store[..., :1, :],
-            grid_store[..., -1:, :],
-            grid_store[..., :1],
-            grid_store[..., -1:],
-        ):
-            border.zero_()
-        grid_padded = [grid_store[t] for t in range(horizon + 1)]
-        zhat = [p[:, 1:-1, 1:-1] for p in grid_padded]
-        zhat[horizon].copy_(mask)
-    else:
-        # Z_t is stored padded (zeros off the map), so each step reads its successors' shifted
-        # views directly; the edge weights are renewed in place at each block.
-        padded_shape = mdp.pad_states(mask[:1].to(dtype)).shape[1:]
-        store = torch.empty((horizon + 1, B, *padded_shape), dtype=dtype, device=mask.device)
-        mg = mdp.margin
-        if mg:  # zero the border only: every step writes the whole interior
-            for border in (store[..., :mg, :], store[..., -mg:, :], store[..., :, :mg], store[..., :, -mg:]):
-                border.zero_()
-        padded = [store[t] for t in range(horizon + 1)]
-        zhat = [_interior(mdp, p) for p in padded]
-        zhat[horizon].fill_(1.0)  # Z_T = 1 (non-states hold 1 too: nothing reads them, see ZState)
-        weights = action_w
-        not_state = (~mask).to(dtype)
-        scratch = torch.empty(mask.shape, dtype=dtype, device=mask.device)
-    logscale = torch.zeros(horizon + 1, B, dtype=torch.float64, device=mask.device)
-    norm = reward.new_ones((horizon + 1, B))  # the per-map divisor m_t applied at step t
-    offsets = [torch.zeros(mask.shape, dtype=torch.float64, device=mask.device)]
-    block = [0] * (horizon + 1)
-    block_of_step = [0] * horizon
-    # The goals' Z in the units of the current block at its first step: exp(r(g) - rmax - o(g) - L_ref).
-    goal_ref = 0.0
-    goal_block = torch.exp(goal_log).masked_fill(~mdp.terminal, 0.0) if has_goals else None
-    ok = torch.ones(B, dtype=torch.bool, device=mask.device)
-    smallest = []  # per step and map, the smallest Z on a state (checked once at the end)
-    for t in range(horizon - 1, -1, -1):
-        j = block[t + 1]
-        z_next = zhat[t + 1]
-        z_next_padded = grid_padded[t + 1] if grid else None
-        new_block = t < horizon - 1 and (horizon - 1 - t) % BLOCK == 0
-        if new_block:
-            # A new block: absorb Z_{t+1} into per-state offsets, so that no state drifts out of
-            # range however far it falls behind the map's best over the horizon.
-            pos = z_next > 0
-            o = torch.add(offsets[j], torch.log(torch.where(pos, z_next, 1.0)))  # float64 + float32
-            offsets.append(o)
-            j = len(offsets) - 1
-            if grid:
-                # E_new = E_old * Z_{t+1}(s + m_a) / Z_{t+1}(s) (= exp(o_new(s + m_a) - o_new(s))).
-                gk.renew_weights(weights, z_next, _inverse(z_next), moves)
-                ok &= torch.isfinite(weights.amax((0, 2, 3)))  # E >= 0: NaN/inf show in the max
-            else:
-                # E_new(s, a) = E_old(s, a) * Z_{t+1}(next_a(s)) / Z_{t+1}(s): no exp.
-                mdp.scale_by_successor(weights, padded[t + 1], _inverse(z_next), padded=True)
-                ok &= torch.isfinite(weights.reshape(B, -1).amax(1))  # W >= 0: NaN/inf show in the max
-            z_next = pos.to(dtype)
-            if grid:
-                z_next_padded = F.pad(z_next, (1, 1, 1, 1))
-            if has_goals:
-                goal_ref = logscale[t + 1].view(bshape)
-                goal_block = torch.exp(goal_log - o - goal_ref).masked_fill(~mdp.terminal, 0.0)
-        block_of_step[t] = j
-        goal_term = None
-        if has_goals:
-            # Terminal states hold exp(r(g)); in this step's units exp(rmax + L_{t+1} + o(g)).
-            goal_term = (goal_block * torch.exp(goal_ref - logscale[t + 1].view(bshape))).to(dtype)
-        if grid:
-            y, m, low = value_step(z_next_padded, w_live, goal_term, not_state, moves, weights, zhat[t])
-        else:
-            y = scratch
-            if new_block:
-                mdp.expect_sum(z_next, weights, out=y)
-            else:
-                mdp.expect_sum(padded[t + 1], weights, out=y, padded=True)
-            if state_reward:
-                y.mul_(w_live)
-            if goal_term is not None:
-                y.add_(goal_term)
-            m = y.reshape(B, -1).amax(1)
-            m = torch.where(m > 0, m, torch.ones_like(m))
-            # Z_t = Y_t / m_t on the states and 1 elsewhere, in one pass into the padded store.
-            y = torch.addcmul(not_state, y, m.reciprocal().view(bshape), out=zhat[t])
-            low = y.amin(tuple(range(1, y.ndim)))  # (non-states: 1, never below a state's max)
-        norm[t] = m
-        if has_goals:  # the goal term reads L_{t+1} in the loop; else L is summed once below
-            logscale[t] = rmax64.view(B) + logscale[t + 1] + torch.log(m).to(torch.float64)
-        zhat[t] = y
-        block[t] = j
-        smallest.append(low)
-        if t % 16 == 0 and not bool((ok & (torch.stack(smallest) >= tiny).all(0)).any()):
-            return None, torch.zeros_like(ok)  # every map is out of range already: stop early
+        def slot(t: int) -> torch.Tensor:
+            if t in ckpt:
+                kept[t] = R.empty_slices(1)[0]
+                return kept[t]
+            return ring[t % 2]
 
-    if not has_goals:
+        kept[T] = R.empty_slices(1)[0]
+    cur = R.top(kept[T])
+    kept_offsets[0] = cur.o
+    probe_fn, partial = _probe_recorder(R, probes)
+    if probe_fn is not None:
+        probe_fn(T, R.interior(kept[T]), cur.o)
+    cur, ok = R.run(
+        cur, 0, rec, slot, main=True, keep_offsets=keep_block, offsets=kept_offsets, probe=probe_fn
+    )
+    if not R.has_goals:
         # L_t = sum_{t <= u < T} (rmax + log m_u): one reverse cumulative sum (fewer small ops per step).
-        step_log = torch.log(norm[:horizon]).to(torch.float64) + rmax64.view(1, B)
-        logscale[:horizon] = step_log.flip(0).cumsum(0).flip(0)
+        step_log = torch.log(rec.norm[:T]).to(torch.float64) + R.rmax64.view(1, B)
+        rec.logscale[:T] = step_log.flip(0).cumsum(0).flip(0)
     # NaN compares False with everything, so test "all finite and >= tiny" positively, per map.
-    ok = ok & (torch.stack(smallest) >= tiny).all(0) & torch.isfinite(logscale).all(0)
+    ok = ok & torch.isfinite(rec.logscale).all(0)
     if not bool(ok.any()):
         return None, ok
-    z = ZState(
-        zhat,
-        w_live,
-        norm,
-        logscale,
-        offsets,
-        block,
-        block_of_step,
-        weights,
-        None if grid else padded,
-    )
-    return PartitionPlan(mdp, reward, horizon, z, compile=compile), ok
+    z = ZState(rec, R, stride, kept, kept_offsets, cur.weights if stride is None else None)
+    out = PartitionPlan(mdp, reward, horizon, z, compile=compile)
+    if probes is not None:
+        out.probes, out.probed = probes, partial + rec.logscale[probes.time, probes.batch]
+    return out, ok
 
 
+def _probe_recorder(R: _Recursion, probes: Probes | None):
+    """(probe(t, z_t, o), values): log z_t + o at the probes of each step (L_t is added at the
+    end); probes on non-states read -inf (grid) or 0."""
+    if probes is None:
+        return None, None
+    partial = torch.full((len(probes),), float("-inf"), dtype=torch.float64, device=R.device)
+    shape = R.mdp.state_shape
+
+    def probe(t: int, zt: torch.Tensor, o: torch.Tensor) -> None:
+        idx = probes.at(t)
+        if idx is None:
+            return
+        b, s = probes.batch[idx], probes.state[idx]
+        where = (b, *torch.unravel_index(s, shape))
+        partial[idx] = torch.log(zt[where].to(torch.float64)) + o[where]
+
+    return probe, partial
+
+
+# ---------------------------------------------------------------------- the forward pass
 def _visitation(plan: PartitionPlan, starts: Starts, per_action: bool, compile: bool) -> torch.Tensor:
     """Expected visitations for a partition-form plan (same result as the log-space pass).
 
     pi_t(a|s) = Z_{t+1}(next_a(s)) W_a(s) w(s) / (Z_t(s) m_t) (W_a: the edge weights of step t's
     block), so d_{t+1}(s') = Z_{t+1}(s') sum_{(s, a) -> s'} W_a(s) u(s) with u = d w / (Z_t m_t):
-    one weighted predecessor sum per step, no exp or log.
+    one weighted predecessor sum per step, no exp or log. Each segment starts from its own block's
+    weights; inside it the weights are renewed back block by block (E_old = E_new Z(s) / Z(s + m_a)).
+    The pass is linear in the start mass (signed masses are fine).
     """
     if not isinstance(plan.mdp, GridMDP):
         return _visitation_successors(plan, starts, per_action)
     mdp, z = plan.mdp, plan.z
-    zhat, w_live = z.zhat, z.w_live
+    w_live = z.w_live
     bshape = (mdp.batch_size, *([1] * len(mdp.state_shape)))
-    dtype = zhat[0].dtype
+    dtype = plan.reward.dtype
     moves = tuple(mdp.moves)
-    weights = z.last_w.clone()  # step 0's block; renewed in place towards block 0
-    rev = gk.reverse_weights(weights, moves)
     visit_step = gk.maybe_compiled(gk.z_visit_step, compile)
     H, W = mdp.state_shape
-    u_padded = zhat[0].new_zeros((mdp.batch_size, H + 2, W + 2))  # scratch for u, zero border
+    u_padded = torch.zeros((mdp.batch_size, H + 2, W + 2), dtype=dtype, device=mdp.device)
+    cur: dict = {"seg": None, "weights": None, "rev": None}
 
     def step(t, d, need_next):
-        nonlocal rev
-        norm = z.norm[t].view(bshape)
-        z_next = z.read(t)
-        if t > 0 and z.block_of_step[t] != z.block_of_step[t - 1]:
+        seg = z.segment(t)
+        if seg is not cur["seg"]:
+            cur["seg"], cur["weights"] = seg, seg.weights.clone()  # step t0's block
+            cur["rev"] = gk.reverse_weights(cur["weights"], moves)
+        elif z.block_of_step[t] != z.block_of_step[t - 1]:
             # Step t - 1 opened its block by absorbing zhat[t]: undo it (E_old = E_new Z(s) / Z(s + m_a)).
-            gk.renew_weights(weights, _inverse(zhat[t]), zhat[t], moves)
-            rev = gk.reverse_weights(weights, moves)
+            zt = z.zhat(t)
+            gk.renew_weights(cur["weights"], _inverse(zt), zt, moves)
+            cur["rev"] = gk.reverse_weights(cur["weights"], moves)
+        weights, rev = cur["weights"], cur["rev"]
+        norm = z.norm[t].view(bshape)
+        z_t, z_next = z.zhat(t), z.read(t)
         if not per_action:
-            return visit_step(d, zhat[t], z_next, w_live, norm, moves, rev, u_padded), None
-        u = d * w_live / torch.where(zhat[t] > 0, zhat[t] * norm, torch.ones_like(zhat[t]))
+            return visit_step(d, z_t, z_next, w_live, norm, moves, rev, u_padded), None
+        u = d * w_live / torch.where(z_t > 0, z_t * norm, torch.ones_like(z_t))
         # (B, A, *state): Z_{t+1} of each move's target times its edge weight
         zp = F.pad(z_next, (1, 1, 1, 1))
         nxt = torch.stack([zp[:, 1 + dr : 1 + dr + H, 1 + dc : 1 + dc + W] for dr, dc in moves], 1)
@@ -377,7 +617,7 @@ def _visitation(plan: PartitionPlan, starts: Starts, per_action: bool, compile: 
         nxt = nxt * w_sa
         if mdp.invalid == "stay":  # an invalid action stays put: Z_{t+1}(s), weight 1
             nxt = torch.where(mdp.valid, nxt, z_next.unsqueeze(1) * mdp.state_mask.unsqueeze(1))
-        d_next = visit_step(d, zhat[t], z_next, w_live, norm, moves, rev, u_padded) if need_next else None
+        d_next = visit_step(d, z_t, z_next, w_live, norm, moves, rev, u_padded) if need_next else None
         return d_next, u.unsqueeze(1) * nxt
 
     return forward(mdp, starts, dtype, plan.horizon, step, per_action=per_action)
@@ -386,41 +626,55 @@ def _visitation(plan: PartitionPlan, starts: Starts, per_action: bool, compile: 
 def _visitation_successors(plan: PartitionPlan, starts: Starts, per_action: bool) -> torch.Tensor:
     """The forward pass on lattices and tables: the MDP's ``push_weighted`` per step, with the
     edge weights renewed at each block boundary from the stored Z (the inverse of the backward
-    pass's renewal: W_old(s, a) = W_new(s, a) Z(s) / Z(next_a(s)))."""
+    pass's renewal: W_old(s, a) = W_new(s, a) Z(s) / Z(next_a(s))), starting each segment from its
+    own block's weights."""
     mdp, z = plan.mdp, plan.z
-    zhat, w_live = z.zhat, z.w_live
+    w_live = z.w_live
     bshape = (mdp.batch_size, *([1] * len(mdp.state_shape)))
-    dtype = zhat[0].dtype
-    ubuf = torch.empty_like(zhat[0])
-    weights = z.last_w.clone()  # step 0's block; renewed in place towards block 0
-    buf = mdp.pad_states(torch.zeros_like(zhat[0]))
-    inv = mdp.pad_states(torch.zeros_like(zhat[0]))
+    dtype = plan.reward.dtype
+    shape = mdp.state_mask.shape
+    ubuf = torch.empty(shape, dtype=dtype, device=mdp.device)
+    buf = mdp.pad_states(torch.zeros(shape, dtype=dtype, device=mdp.device))
+    inv = mdp.pad_states(torch.zeros(shape, dtype=dtype, device=mdp.device))
     state_reward = not plan.state_action_reward
     # Per action: m_t(s, a) = u_t(s) W_a(s) Z_{t+1}(next_a(s)); W is constant within a block, so
     # sum u_t(s) Z_{t+1}(next_a(s)) over the block's steps and weight the sum once at its end.
-    acc = torch.zeros_like(weights) if per_action else None
-    total_sa = torch.zeros_like(weights) if per_action else None
-    d_bufs = [torch.empty_like(zhat[0]), torch.empty_like(zhat[0])]  # d_next, alternately
+    cur: dict = {"seg": None, "weights": None, "acc": None}
+    total_sa = None
+    d_bufs = [torch.empty(shape, dtype=dtype, device=mdp.device) for _ in range(2)]  # d_next, alternately
 
     def flush():
-        total_sa.addcmul_(acc, weights)
-        acc.zero_()
+        nonlocal total_sa
+        if cur["acc"] is None:
+            return
+        part = cur["acc"].mul_(cur["weights"])
+        total_sa = part if total_sa is None else total_sa.add_(part)
+        cur["acc"] = torch.zeros_like(cur["weights"])
 
     def step(t, d, need_next):
         m = None
-        if t > 0 and z.block_of_step[t] != z.block_of_step[t - 1]:
+        seg = z.segment(t)
+        if seg is not cur["seg"]:
+            if per_action:
+                flush()
+            cur["seg"], cur["weights"] = seg, seg.weights.clone()
+            if per_action and cur["acc"] is None:
+                cur["acc"] = torch.zeros_like(cur["weights"])
+        elif z.block_of_step[t] != z.block_of_step[t - 1]:
             if per_action:
                 flush()
             # Step t - 1 opened block block_of_step[t - 1] by absorbing zhat[t]: undo it.
-            _interior(mdp, inv).copy_(_inverse(zhat[t]))
-            mdp.scale_by_successor(weights, inv, zhat[t], padded=True)
+            zt = z.zhat(t)
+            _interior(mdp, inv).copy_(_inverse(zt))
+            mdp.scale_by_successor(cur["weights"], inv, zt, padded=True)
+        weights = cur["weights"]
         z_next = z.read_padded(mdp, t)
         # u = d w / (Z_t m_t) (Z_t is 1 off the states, where d is 0)
-        u = torch.div(d, zhat[t], out=ubuf).div_(z.norm[t].view(bshape))
+        u = torch.div(d, z.zhat(t), out=ubuf).div_(z.norm[t].view(bshape))
         if state_reward:
             u.mul_(w_live)  # (state-action rewards: terminal states already have no weights)
         if per_action:
-            mdp.accumulate_successor(acc, u, z_next, padded=True)
+            mdp.accumulate_successor(cur["acc"], u, z_next, padded=True)
             if t == plan.horizon - 1:
                 flush()
                 m = total_sa

@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import torch
 
 from deep_irl.planning.bellman import MDPLike, is_state_reward, q_values
-from deep_irl.planning.starts import Starts
+from deep_irl.planning.starts import Probes, Starts
 
 
 class SoftPlan:
@@ -59,6 +59,9 @@ class SoftPlan:
         self.converged = converged
         self.compile = compile
         self._values: torch.Tensor | None = None
+        # Points whose V_t the backward pass recorded (finite horizon), and their values (float64).
+        self.probes: Probes | None = None
+        self.probed: torch.Tensor | None = None
 
     def __repr__(self) -> str:
         return (

@@ -34,6 +34,7 @@ from deep_irl.planning.checks import check_reward
 from deep_irl.planning.fixed_point import ConvergenceWarning, check_horizon_gamma  # noqa: F401
 from deep_irl.planning.log_space import LogPlan, plan_discounted, plan_finite, uses_grid_kernels  # noqa: F401
 from deep_irl.planning.plan import Fallback, SoftPlan
+from deep_irl.planning.starts import Probes
 
 Method = Literal["auto", "log", "partition"]
 
@@ -49,6 +50,8 @@ def soft_value_iteration(
     method: Method = "auto",
     compile: bool = False,
     reach_goal: bool = False,
+    memory_gb: float | None = None,
+    probes: Probes | None = None,
 ) -> SoftPlan:
     """Soft value iteration; returns a :class:`~deep_irl.planning.plan.SoftPlan`.
 
@@ -70,6 +73,11 @@ def soft_value_iteration(
         reach_goal: finite horizon only: trajectories must reach a terminal state by step T - 1
             (V_T = -inf instead of 0), i.e. the MaxEnt distribution over goal-reaching paths of
             goal-directed navigation (Ziebart et al. 2008). Needs terminal states.
+        memory_gb: finite horizon: the budget for the recursion's kept slices; beyond it the plan
+            keeps checkpoints and recomputes segments in its forward pass
+            (:mod:`deep_irl.planning.checkpoints`; None: keep every slice).
+        probes: finite horizon: points (map, state, step) whose V_t the backward pass records,
+            as ``plan.probed`` (float64), whatever the plan keeps.
 
     Raises :class:`~deep_irl.planning.checks.RewardError` for a NaN/inf reward on a state the
     planner uses (:mod:`deep_irl.planning.checks`).
@@ -89,33 +97,84 @@ def soft_value_iteration(
                 "method='partition' does not apply with reach_goal (Z is 0 off the goals' reach)"
             )
         method = "log"
+    if mdp.batch_size == 0:
+        return _empty_plan(mdp, reward, horizon, gamma, compile, reach_goal)
 
     if method != "log":
         ok, why = partition.applicable(mdp, reward, horizon, gamma)
         if method == "partition" and not ok:
             raise ValueError(f"method='partition' does not apply here: {why}")
         if ok and not (torch.is_grad_enabled() and reward.requires_grad):
-            plan, in_range = partition.plan(mdp, reward, horizon, compile=compile)
+            plan, in_range = partition.plan(
+                mdp, reward, horizon, compile=compile, memory_gb=memory_gb, probes=probes
+            )
             if plan is not None:
                 if not bool(in_range.all()):
-                    plan.fallback = _replan(mdp, reward, horizon, (~in_range).nonzero().squeeze(1), compile)
+                    failed = (~in_range).nonzero().squeeze(1)
+                    plan.fallback = _replan(mdp, reward, horizon, failed, compile, memory_gb, probes)
+                    if probes is not None:
+                        sub_probes, where = probes.select(failed, mdp.batch_size)
+                        if len(sub_probes):
+                            plan.probed[where] = plan.fallback.plan.probed
                 return plan
             # No map in range: the log-space recursion below is always right.
 
     if horizon is None:
+        if probes is not None:
+            raise ValueError("probes need a finite horizon")
         return plan_discounted(mdp, reward, gamma, tol=tol, max_iter=max_iter, compile=compile)
-    return plan_finite(mdp, reward, horizon, gamma, compile=compile, reach_goal=reach_goal)
+    return plan_finite(
+        mdp,
+        reward,
+        horizon,
+        gamma,
+        compile=compile,
+        reach_goal=reach_goal,
+        memory_gb=memory_gb,
+        probes=probes,
+    )
+
+
+def _empty_plan(
+    mdp: MDPLike, reward: torch.Tensor, horizon: int | None, gamma: float, compile: bool, reach_goal: bool
+) -> LogPlan:
+    """The plan of a batch of no maps: empty values (the recursions reduce per map, which needs one)."""
+    if horizon is None:
+        return LogPlan(mdp, reward, None, gamma, 0, values=reward.new_zeros((0, *mdp.state_shape)))
+    return LogPlan(
+        mdp,
+        reward,
+        horizon,
+        gamma,
+        horizon,
+        centred=reward.new_zeros((horizon + 1, 0, *mdp.state_shape)),
+        offset=torch.zeros(horizon + 1, 0, dtype=torch.float64, device=reward.device),
+        compile=compile,
+        reach_goal=reach_goal,
+    )
 
 
 def _replan(
-    mdp: MDPLike, reward: torch.Tensor, horizon: int, failed: torch.Tensor, compile: bool
+    mdp: MDPLike,
+    reward: torch.Tensor,
+    horizon: int,
+    failed: torch.Tensor,
+    compile: bool,
+    memory_gb: float | None = None,
+    probes: Probes | None = None,
 ) -> Fallback:
     """Replan the maps ``failed`` alone: in float64 partition form when that covers them (range
     e^-700 instead of e^-70) and they are few (it stores twice the bytes per map), else in log
     space."""
     sub_mdp = mdp.select(failed)
+    sub_probes = None if probes is None else probes.select(failed, mdp.batch_size)[0]
     if reward.dtype == torch.float32 and 4 * failed.numel() <= mdp.batch_size:
-        sub, sub_ok = partition.plan(sub_mdp, reward[failed].double(), horizon, compile=compile)
+        sub, sub_ok = partition.plan(
+            sub_mdp, reward[failed].double(), horizon, compile=compile, memory_gb=memory_gb, probes=sub_probes
+        )
         if sub is not None and bool(sub_ok.all()):
             return Fallback(failed, sub)
-    return Fallback(failed, plan_finite(sub_mdp, reward[failed], horizon, 1.0, compile=compile))
+    sub = plan_finite(
+        sub_mdp, reward[failed], horizon, 1.0, compile=compile, memory_gb=memory_gb, probes=sub_probes
+    )
+    return Fallback(failed, sub)

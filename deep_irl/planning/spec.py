@@ -14,7 +14,10 @@ What is planned (the MaxEnt distribution the demonstrations are scored under):
 How it is computed (the same plan either way):
 
 * ``method``: ``"auto"``, ``"log"`` or ``"partition"`` (:func:`soft_value_iteration`);
-* ``compile``: the per-step kernels through ``torch.compile``.
+* ``compile``: the per-step kernels through ``torch.compile``;
+* ``memory_gb``: the budget (GiB) for the recursion's kept slices; a plan that would need more
+  keeps checkpoints and recomputes segments in its forward pass (:mod:`~deep_irl.planning.checkpoints`;
+  null: keep every slice).
 
 The spec is validated once, when it is made (``conf/planner/default.yaml`` builds it with
 ``_target_``); everything downstream (the problem, the fitting loop, evaluation, the
@@ -28,6 +31,7 @@ import math
 from dataclasses import dataclass
 
 from deep_irl.errors import SettingError
+from deep_irl.planning.checkpoints import DEFAULT_MEMORY_GB
 
 HORIZON_MODES = ("demos",)
 ALIGNS = ("end", "start")
@@ -58,6 +62,7 @@ class PlannerSpec:
     horizon_factor: float = 1.0
     method: str = "auto"
     compile: bool = False
+    memory_gb: float | None = DEFAULT_MEMORY_GB
 
     def __post_init__(self) -> None:
         h = self.horizon
@@ -91,6 +96,11 @@ class PlannerSpec:
         if not (_is_number(f) and float(f) >= 1.0):
             raise PlannerSpecError("horizon_factor", f, "a number >= 1")
         object.__setattr__(self, "horizon_factor", float(f))
+        mg = self.memory_gb
+        if mg is not None and not (_is_number(mg) and float(mg) > 0):
+            raise PlannerSpecError("memory_gb", mg, "a number of GiB > 0, or null (keep every slice)")
+        if mg is not None:
+            object.__setattr__(self, "memory_gb", float(mg))
         if self.method not in METHODS:
             raise PlannerSpecError("method", self.method, "auto, log or partition")
         if self.method == "partition" and (h is None or self.reach_goal or self.gamma != 1.0):
@@ -109,11 +119,11 @@ class PlannerSpec:
     def kwargs(self, horizon: int | None, *, how: bool = True) -> dict:
         """Keyword arguments of :func:`~deep_irl.planning.soft_value_iteration` and
         :func:`~deep_irl.planning.maxent_loss` for a batch planned over ``horizon`` steps: what is
-        planned (horizon, gamma, reach_goal) and, with ``how``, how (method, compile).
+        planned (horizon, gamma, reach_goal) and, with ``how``, how (method, compile, memory_gb).
         :func:`~deep_irl.planning.demo_log_likelihood` takes ``how=False`` (it plans in log space)."""
         kw: dict = {"horizon": horizon, "gamma": self.gamma}
         if self.reach_goal:
             kw["reach_goal"] = True
         if how:
-            kw["method"], kw["compile"] = self.method, self.compile
+            kw["method"], kw["compile"], kw["memory_gb"] = self.method, self.compile, self.memory_gb
         return kw

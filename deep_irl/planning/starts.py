@@ -25,7 +25,7 @@ class Starts:
     @classmethod
     def from_dense(cls, start: torch.Tensor) -> Starts:
         """All mass of a dense (B, *state) start distribution enters at step 0."""
-        flat = start.reshape(start.shape[0], -1)
+        flat = start.flatten(1)  # (B, S), also for B = 0 (reshape(0, -1) is ambiguous)
         b, s = flat.nonzero(as_tuple=True)
         return cls(b, s, flat[b, s], torch.zeros_like(b))
 
@@ -80,3 +80,38 @@ def select_starts(starts: Starts, index: torch.Tensor, n_maps: int) -> Starts:
     remap[index] = torch.arange(index.numel(), device=starts.batch.device)
     keep = remap[starts.batch] >= 0
     return Starts(remap[starts.batch[keep]], starts.state[keep], starts.weight[keep], starts.time[keep])
+
+
+@dataclass
+class Probes:
+    """Points whose V_t a finite-horizon backward pass records as it goes: map ``batch``, flat
+    ``state``, step ``time`` (0..T). A plan that keeps only some of its slices (a memory budget)
+    still answers them exactly, without recomputing anything."""
+
+    batch: torch.Tensor
+    state: torch.Tensor
+    time: torch.Tensor
+
+    def __post_init__(self) -> None:
+        order = torch.argsort(self.time, stable=True)
+        times = self.time[order]
+        self._order = order
+        uniq, counts = torch.unique_consecutive(times, return_counts=True)
+        ends = torch.cumsum(counts, 0).tolist()
+        starts = [0, *ends[:-1]] if ends else []
+        self._groups = {int(t): order[a:b] for t, a, b in zip(uniq.tolist(), starts, ends, strict=True)}
+
+    def __len__(self) -> int:
+        return int(self.time.numel())
+
+    def at(self, t: int) -> torch.Tensor | None:
+        """Indices of the probes at step ``t`` (None when there are none)."""
+        return self._groups.get(int(t))
+
+    def select(self, index: torch.Tensor, n_maps: int) -> tuple[Probes, torch.Tensor]:
+        """The probes on maps ``index`` (of ``n_maps``), re-numbered 0..len(index)-1, and their
+        positions in this set."""
+        remap = torch.full((n_maps,), -1, dtype=torch.long, device=self.batch.device)
+        remap[index] = torch.arange(index.numel(), device=self.batch.device)
+        keep = (remap[self.batch] >= 0).nonzero().squeeze(1)
+        return Probes(remap[self.batch[keep]], self.state[keep], self.time[keep]), keep

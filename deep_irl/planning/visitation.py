@@ -25,8 +25,12 @@ def log_partition(plan: SoftPlan, start: torch.Tensor | Starts) -> torch.Tensor:
     starts = as_starts(start, plan.mdp)
     B = plan.mdp.batch_size
     out = torch.zeros(B, dtype=plan.reward.dtype, device=plan.reward.device)
+    p = plan.probes
+    if p is not None and p.batch is starts.batch and p.state is starts.state and p.time is starts.time:
+        # the backward pass recorded V_t at exactly these entries (no slice is read again)
+        return out.index_add(0, starts.batch, (starts.weight.double() * plan.probed).to(out.dtype))
     if plan.horizon is None:
-        v = plan.values.reshape(B, -1)[starts.batch, starts.state]
+        v = plan.values.flatten(1)[starts.batch, starts.state]
         return out.index_add(0, starts.batch, starts.weight.to(v.dtype) * v)
     for t in torch.unique(starts.time).tolist():
         keep = starts.time == t
