@@ -1,5 +1,6 @@
 # Expert demonstrations on highway-env's time-to-collision lattice (docs/highway.md).
-# Run: OMP_NUM_THREADS=1 python scripts/collect_highway.py [key=value ...]
+# The config of the repository's own collection script (how the shipped highway.npz was made).
+# To collect TTC-lattice data yourself: deep-irl-collect style=vi traffic=false (docs/highway.md).
 
 env_id: highway-fast-v0
 # highway-env config overrides (env.configure before the first reset). The expert's settings:

@@ -151,7 +151,13 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument(
         "--doc", default=str(ROOT / "docs" / "nav2.md"), help="page whose table to rewrite ('' for none)"
     )
+    ap.add_argument(
+        "--table-only", action="store_true", help="rewrite the page's table from --json, measure nothing"
+    )
     args = ap.parse_args(argv)
+    if args.table_only:
+        write_table(args.doc, markdown(json.loads(Path(args.json).read_text())["files"]))
+        return
     repo = Path(args.nav2)
     names = subprocess.run(
         ["git", "-C", str(repo), "ls-tree", "-r", "--name-only", "HEAD"],
@@ -212,11 +218,16 @@ def main(argv: list[str] | None = None) -> None:
     table = markdown(rows)
     print(table)
     if args.doc:
-        page = Path(args.doc).read_text()
-        if MARK_BEGIN in page and MARK_END in page:
-            head, rest = page.split(MARK_BEGIN, 1)
-            _, tail = rest.split(MARK_END, 1)
-            Path(args.doc).write_text(f"{head}{MARK_BEGIN}\n{table}\n{MARK_END}{tail}")
+        write_table(args.doc, table)
+
+
+def write_table(doc: str, table: str) -> None:
+    """Put ``table`` between the page's markers."""
+    page = Path(doc).read_text()
+    if MARK_BEGIN in page and MARK_END in page:
+        head, rest = page.split(MARK_BEGIN, 1)
+        _, tail = rest.split(MARK_END, 1)
+        Path(doc).write_text(f"{head}{MARK_BEGIN}\n{table}\n{MARK_END}{tail}")
 
 
 def markdown(rows: list[dict]) -> str:
@@ -229,7 +240,7 @@ def markdown(rows: list[dict]) -> str:
     pct = lambda d: f"{100 * d['share_through']:.1f}% / {100 * d['share_touching']:.1f}%"  # noqa: E731
     for r in rows:
         if not r["reads_after"]:
-            why = r["why_not_after"].split(": ", 2)[-1].split(".")[0]
+            why = r["why_not_after"].split(": ", 2)[-1].split(". ")[0]
             lines.append(f"| {r['file']} | {'yes' if r['reads_before'] else 'no'} / no: {why} | | | | | | |")
             continue
         plan = r["plan"]

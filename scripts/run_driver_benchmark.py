@@ -477,7 +477,7 @@ def render(doc: dict, before: dict | None = None) -> str:
             "2-core machine shared with other jobs; each cell is driven in chunks of "
             f"{CHUNK} episodes, and chunks driven by earlier invocations with the same settings are reused "
             "from `<runs-dir>/cells`); the data by "
-            "`python scripts/collect_drivers.py` (docs/highway.md). "
+            "`deep-irl-collect` (docs/highway.md). "
             + (
                 f"Ego target speeds (the lattice's speed layers): {', '.join(f'{v:g}' for v in doc['target_speeds'])} m/s. "
                 if doc.get("target_speeds")

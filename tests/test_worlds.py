@@ -350,5 +350,5 @@ def test_shipped_datasets(name):
     else:
         assert ds.n_maps == 16 and len(ds) == 16 * 128 and all(len(t) == 8 for t in ds.trajectories)
         fresh = (make_objectworld if name == "objectworld" else make_binaryworld)()
-    # the shipped file is what the code generates (else: python scripts/make_datasets.py)
+    # the shipped file is what the code generates (else: deep-irl-worlds out=data)
     _assert_same(ds, fresh)

@@ -1,4 +1,4 @@
-# Expert decisions on highway-env's TTC lattice (scripts/collect_highway.py, docs/highway.md).
+# Expert decisions on highway-env's TTC lattice (docs/highway.md; yours: deep-irl-collect style=vi traffic=false ...).
 defaults:
   - navigation
   - _self_

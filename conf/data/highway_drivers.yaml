@@ -1,5 +1,5 @@
 # Demonstrations of one driving style on highway-env's TTC lattice with the traffic features
-# (scripts/collect_drivers.py, docs/highway.md): highway-env's IDM / aggressive / defensive
+# (deep-irl-collect, docs/highway.md): highway-env's IDM / aggressive / defensive
 # driver models, or the lattice value-iteration expert (vi).
 defaults:
   - highway

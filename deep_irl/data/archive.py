@@ -60,7 +60,8 @@ class Archive:
         self.max_bytes = MAX_ARRAY_BYTES if max_bytes is None else int(max_bytes)
         if not os.path.exists(self.path):
             raise DatasetError(
-                f"{self.path}: no such file. Create it with a scripts/make_*.py script or check the path."
+                f"{self.path}: no such file. Check the path, or build a dataset from your map and recordings "
+                "with deep-irl-data (docs/nav2.md)."
             )
         try:
             self.zip = zipfile.ZipFile(self.path)

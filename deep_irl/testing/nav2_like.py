@@ -69,6 +69,7 @@ def nav2_like_doc(
 def write_nav2_like(path: str | os.PathLike, **kwargs) -> dict:
     """Write :func:`nav2_like_doc` (``kwargs``) to ``path`` as Nav2 writes it; returns the document."""
     doc = nav2_like_doc(**kwargs)
+    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
     with open(path, "w") as f:
         json.dump(doc, f, indent=2)
     return doc
