@@ -32,11 +32,11 @@ def _table(rng):
 
 def _poses(rng):
     prims = generate_primitives(8, 1.0, 0.5, turns=(1,))
-    passable = torch.ones(2, 8, 8, dtype=torch.bool)
-    passable[0, 3, 2:6] = False
-    passable[1, 2:6, 4] = False
+    passable = torch.ones(2, 6, 6, dtype=torch.bool)
+    passable[0, 3, 1:4] = False
+    passable[1, 1:4, 3] = False
     goal_cells = torch.zeros_like(passable)
-    goal_cells[:, 7, 7] = passable[:, 7, 7]
+    goal_cells[:, 5, 5] = True
     return StateLatticeMDP(passable, prims, goal_cells=goal_cells)
 
 

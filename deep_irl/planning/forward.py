@@ -47,10 +47,20 @@ def forward(
             if float(d.sum()) <= tol:
                 break
         return total_sa if per_action else total
-    times = set(torch.unique(starts.time).tolist())
+    # Start mass by step (sorted once): each step adds its entries in place, without a dense copy.
+    order = torch.argsort(starts.time, stable=True)
+    uniq, counts = torch.unique_consecutive(starts.time[order], return_counts=True)
+    ends = torch.cumsum(counts, 0).tolist()
+    entering = {int(t): order[a:b] for t, a, b in zip(uniq.tolist(), [0, *ends[:-1]], ends, strict=False)}
     for t in range(horizon):
-        if t > 0 and t in times:
-            d = d + starts.to_dense(mdp, dtype, time=t)
+        if t > 0 and t in entering:
+            idx = entering[t]
+            w = starts.weight[idx].to(dtype)
+            if d.requires_grad or w.requires_grad:
+                d = d + starts.to_dense(mdp, dtype, time=t)
+            else:
+                where = (starts.batch[idx], *torch.unravel_index(starts.state[idx], mdp.state_shape))
+                d.index_put_(where, w, accumulate=True)
         total = total + d if d.requires_grad else total.add_(d)  # in place unless autograd tracks d
         last = t == horizon - 1
         if last and not per_action:
