@@ -20,8 +20,6 @@ from deep_irl.export.loader import FeatureMismatchError
 from deep_irl.export.onnx_model import CARD_KEY, export_model
 from deep_irl.rewards import CellMLP
 
-SCRIPTS = __import__("pathlib").Path(__file__).resolve().parents[1] / "scripts"
-
 
 @pytest.fixture(scope="module")
 def grid_run(tmp_path_factory):
@@ -230,15 +228,12 @@ def test_readme_train_export_plan_lines_run(tmp_path):
     (r0, c0), (r1, c1) = cells[0], cells[-1]
     sh(
         py,
-        str(SCRIPTS / "plan_on_costmap.py"),
-        "outputs/quickstart/costmaps/navigation_map0.yaml",
-        "--start",
-        str(r0),
-        str(c0),
-        "--goal",
-        str(r1),
-        str(c1),
-        "--out",
-        "outputs/quickstart/plan.png",
+        "-m",
+        "deep_irl",
+        "plan",
+        "costmap=outputs/quickstart/costmaps/navigation_map0.yaml",
+        f"start=[{r0},{c0}]",
+        f"goal=[{r1},{c1}]",
+        "out=outputs/quickstart/plan.png",
     )
     assert (tmp_path / "outputs" / "quickstart" / "plan.png").stat().st_size > 1000
