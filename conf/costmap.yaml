@@ -2,6 +2,7 @@
 # Paths are relative to the current directory; pkg://datasets/<name>.npz names a shipped dataset.
 defaults:
   - override hydra/job_logging: stdout   # console only: no log file in the current directory
+  - override hydra/help: command         # --help: this command's settings only
   - _self_
 export: ???        # an export folder (reward.onnx) or the .onnx file (deep-irl-export)
 features: ???      # a ROS map_server .yaml, a deep-irl dataset .npz (with map_index) or a (C, H, W) .npy
@@ -24,3 +25,8 @@ hydra:
   run:
     dir: .
   output_subdir: null
+  help:
+    app_name: deep-irl-costmap
+    header: |
+      deep-irl-costmap: map features -> a Nav2 cost map (.npy, map_server .pgm + .yaml) with an export (docs/nav2.md).
+        deep-irl-costmap export=runs/site/export features=maps/site.yaml

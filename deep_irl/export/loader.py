@@ -16,6 +16,7 @@ passable cell.
 
 from __future__ import annotations
 
+import hashlib
 import json
 from collections.abc import Sequence
 from pathlib import Path
@@ -44,6 +45,7 @@ class RewardModel:
         import onnxruntime as ort
 
         self.path = Path(onnx_path)
+        self.primitives_path: Path | None = None  # a lattice export's primitive file (checked)
         if not self.path.exists():
             raise FileNotFoundError(f"{self.path}: no such ONNX model")
         try:
@@ -66,7 +68,41 @@ class RewardModel:
                 f"{self.path}: the model card in the ONNX metadata is damaged ({type(e).__name__}: {e}). "
                 "Re-export it with deep-irl-export."
             ) from e
-        self.input_name = self.session.get_inputs()[0].name
+        graph_input = self.session.get_inputs()[0]
+        self.input_name = graph_input.name
+        # A card edited by hand (or a reward.onnx with another model's card) would fail inside
+        # onnxruntime at the first call, naming neither the file nor the card.
+        graph_c = graph_input.shape[1] if len(graph_input.shape) > 1 else None
+        card_c, names = self.card["input"].get("channels"), self.card["input"]["feature_names"]
+        if (isinstance(graph_c, int) and card_c != graph_c) or (names and len(names) != card_c):
+            raise ModelFileError(
+                f"{self.path}: the model card and the model disagree: damaged export (the card says "
+                f"{card_c} channels {list(names)}, the ONNX graph takes {graph_c}). Re-export it with "
+                "deep-irl-export."
+            )
+        self._check_primitives()
+
+    def _check_primitives(self) -> None:
+        """A lattice export's primitive file must be the one the card names (its SHA-256): a
+        planner that swept the learned cost along other primitives would plan on a reward nobody
+        trained."""
+        lattice = self.card.get("lattice")
+        if lattice is None:
+            return
+        path = self.path.parent / str(lattice.get("primitives_file", "primitives.json"))
+        if not path.is_file():
+            raise ModelFileError(
+                f"{path}: the lattice export's primitive file is missing (the model card names it). Copy the "
+                "whole export folder, or re-export the run with deep-irl-export."
+            )
+        digest = hashlib.sha256(path.read_bytes()).hexdigest()
+        if digest != lattice.get("primitives_sha256"):
+            raise ModelFileError(
+                f"{path}: SHA-256 {digest[:12]}... differs from the model card's "
+                f"{str(lattice.get('primitives_sha256'))[:12]}...: these are not the primitives the reward was "
+                "trained with (the file was edited or replaced). Re-export the run with deep-irl-export."
+            )
+        self.primitives_path = path
 
     @property
     def feature_names(self) -> list[str]:
