@@ -1,7 +1,11 @@
-"""Shared test settings: float64 by default in numerical checks, deterministic seeds."""
+"""Shared test settings: float64 by default in numerical checks, deterministic seeds; the wheel
+installed in a fresh virtual environment, once per session, for the slow install tests."""
 
 import os
+import subprocess
 import sys
+from pathlib import Path
+from types import SimpleNamespace
 
 import pytest
 import torch
@@ -17,3 +21,25 @@ settings.load_profile("ci")
 def _seed():
     torch.manual_seed(0)
     yield
+
+
+def sh(args, cwd, timeout=900):
+    """Run a command; fail with its output unless it exits 0. Returns its stdout."""
+    res = subprocess.run([str(a) for a in args], cwd=cwd, capture_output=True, text=True, timeout=timeout)
+    assert res.returncode == 0, f"{args}\n{res.stdout[-3000:]}\n{res.stderr[-3000:]}"
+    return res.stdout
+
+
+@pytest.fixture(scope="session")
+def installed(tmp_path_factory):
+    """deep-irl built as a wheel and installed (no -e) into a fresh virtual environment:
+    ``wheel`` (the file), ``venv``, ``bin`` (its scripts folder)."""
+    root = tmp_path_factory.mktemp("install")
+    repo = Path(__file__).resolve().parents[1]
+    wheels = root / "wheels"
+    sh([sys.executable, "-m", "pip", "wheel", "-q", "--no-deps", "-w", wheels, repo], cwd=root)
+    (wheel,) = wheels.glob("deep_irl-*.whl")
+    venv = root / "venv"
+    sh([sys.executable, "-m", "venv", venv], cwd=root)
+    sh([venv / "bin" / "pip", "install", "-q", wheel], cwd=root)
+    return SimpleNamespace(wheel=wheel, venv=venv, bin=venv / "bin")

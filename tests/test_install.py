@@ -4,37 +4,21 @@ including a config folder of the user's own (--config-dir). Slow (about 2 minute
 copies torch); CI runs it."""
 
 import json
-import subprocess
-import sys
 import textwrap
 import zipfile
-from pathlib import Path
 
 import pytest
-
-REPO = Path(__file__).resolve().parents[1]
-
-
-def sh(args, cwd, timeout=900):
-    res = subprocess.run([str(a) for a in args], cwd=cwd, capture_output=True, text=True, timeout=timeout)
-    assert res.returncode == 0, f"{args}\n{res.stdout[-3000:]}\n{res.stderr[-3000:]}"
-    return res.stdout
+from conftest import sh
 
 
 @pytest.mark.slow
-def test_wheel_in_a_fresh_venv_runs_every_command_from_the_users_folder(tmp_path):
-    wheels = tmp_path / "wheels"
-    sh([sys.executable, "-m", "pip", "wheel", "-q", "--no-deps", "-w", wheels, REPO], cwd=tmp_path)
-    (wheel,) = wheels.glob("deep_irl-*.whl")
-    names = zipfile.ZipFile(wheel).namelist()
+def test_wheel_in_a_fresh_venv_runs_every_command_from_the_users_folder(installed, tmp_path):
+    names = zipfile.ZipFile(installed.wheel).namelist()
     assert "deep_irl/conf/train.yaml" in names and "deep_irl/datasets/navigation.npz" in names
     assert "deep_irl/datasets/highway_drivers_summary.json" in names  # the driver data's collection record
     assert "deep_irl/conf/hydra/launcher/slurm.yaml" in names
-
-    venv = tmp_path / "venv"
-    sh([sys.executable, "-m", "venv", venv], cwd=tmp_path)
-    bin_ = venv / "bin"
-    sh([bin_ / "pip", "install", "-q", wheel], cwd=tmp_path)
+    assert "deep_irl/conf/hydra/help/command.yaml" in names and "deep_irl/conf/dataset.yaml" in names
+    venv, bin_ = installed.venv, installed.bin
 
     user = tmp_path / "my project"  # a folder of the user's, with a space in its name
     (user / "conf" / "experiment").mkdir(parents=True)
@@ -52,7 +36,8 @@ def test_wheel_in_a_fresh_venv_runs_every_command_from_the_users_folder(tmp_path
         )
     )
     out = sh([bin_ / "python", "-m", "deep_irl", "--help"], cwd=user)
-    assert "train" in out and "costmap" in out
+    for name in ("data", "train", "eval", "export", "costmap", "plan", "primitives", "collect", "worlds"):
+        assert f"deep-irl-{name}" in out and (bin_ / f"deep-irl-{name}").exists()
 
     fast = ["debug=fast", "trainer.threads=1"]
     out = sh([bin_ / "deep-irl-train", *fast, "hydra.run.dir=runs/first"], cwd=user)
