@@ -1,6 +1,7 @@
 # deep-irl-eval: evaluate a checkpoint (a run directory or a .safetensors file) on a split.
 defaults:
   - override hydra/job_logging: stdout   # console only: no log file in the current directory
+  - override hydra/help: command         # --help: this command's settings only
   - _self_
 ckpt: ???
 split: test        # train | val | test (the run's own split) | all (every map of the dataset)
@@ -12,6 +13,11 @@ hydra:
   run:
     dir: .
   output_subdir: null
+  help:
+    app_name: deep-irl-eval
+    header: |
+      deep-irl-eval: evaluate a trained run on a split; drive TTC-lattice (highway) runs closed loop (docs/training.md).
+        deep-irl-eval ckpt=runs/site split=test
 driving:            # lattice (highway) runs: closed-loop driving in highway-env
   episodes: 50      # 0: skip
   seed: null        # episodes use seeds seed .. seed + episodes - 1; null: 100000.. (hidden: no
@@ -19,6 +25,8 @@ driving:            # lattice (highway) runs: closed-loop driving in highway-env
   env_id: null      # highway-env id; null: the dataset's (meta.env_id), else highway-fast-v0
   density: null     # vehicles_density; null: the dataset's env_config (0.6 for the shipped files)
   simulation_frequency: null   # null: the dataset's env_config (15)
+  lanes_count: null      # lanes of the road (highway-env's lanes_count); null: the dataset's env_config, else the env's (3 for highway-fast)
+  vehicles_count: null   # other vehicles on the road (highway-env's vehicles_count); null: the dataset's env_config, else the env's (20 for highway-fast)
   max_steps: null   # cap on decisions per episode (null: the env's duration, 30 for highway-fast)
   style: null       # the expert baseline: idm | aggressive | defensive | vi; null: the dataset's meta.style (else vi)
   baselines: [expert, idle, random]   # also: speed_risk (plan with the untuned reward speed - risk), caution (plan with -risk only)

@@ -2,7 +2,6 @@
 installed in a fresh virtual environment, once per session, for the slow install tests."""
 
 import os
-import subprocess
 import sys
 from pathlib import Path
 from types import SimpleNamespace
@@ -10,6 +9,8 @@ from types import SimpleNamespace
 import pytest
 import torch
 from hypothesis import settings
+
+from deep_irl.testing.shell import sh
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "scripts"))
 
@@ -21,13 +22,6 @@ settings.load_profile("ci")
 def _seed():
     torch.manual_seed(0)
     yield
-
-
-def sh(args, cwd, timeout=900):
-    """Run a command; fail with its output unless it exits 0. Returns its stdout."""
-    res = subprocess.run([str(a) for a in args], cwd=cwd, capture_output=True, text=True, timeout=timeout)
-    assert res.returncode == 0, f"{args}\n{res.stdout[-3000:]}\n{res.stderr[-3000:]}"
-    return res.stdout
 
 
 @pytest.fixture(scope="session")

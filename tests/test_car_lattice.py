@@ -6,6 +6,7 @@ card, the planning script draws from the export, grid paths are checked for driv
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -148,23 +149,44 @@ def test_short_run_evaluates_exports_and_plans(tmp_path):
 
     assert lat["primitives_sha256"] == sha256(tmp_path / "export" / "primitives.json")
     assert json.loads((tmp_path / "export" / "model_card.json").read_text())["lattice"] == lat
+    assert set(lat["primitive_costs"]) == {"turn", "reverse", "heading_change"}  # 16 headings: none collinear
+    from deep_irl.data import load_dataset
+
+    wall = tuple(
+        int(v)
+        for v in np.argwhere(
+            ~load_dataset(Path(__file__).parents[1] / "data" / "car_lattice.npz").passable[1]
+        )[0]
+    )
     out = subprocess.run(
         [
-            sys.executable,
-            "scripts/plan_on_lattice.py",
-            str(tmp_path / "export"),
-            "--map",
-            "1",
-            "--out",
-            str(tmp_path / "p.png"),
-            "--json",
+            sys.executable, "-m", "deep_irl", "plan", f"export={tmp_path / 'export'}",
+            "features=pkg://datasets/car_lattice.npz", "map_index=1", "start=[0,3,3]", f"goal=[{wall[0]},{wall[1]}]",
+            f"out={tmp_path / 'p.png'}", "json=true",
         ],
-        capture_output=True,
-        text=True,
-    )
-    assert out.returncode == 0, out.stderr
+        capture_output=True, text=True, cwd=tmp_path,
+    )  # fmt: skip
+    assert out.returncode == 2 and f"goal cell ({wall[0]}, {wall[1]}) is impassable" in out.stdout, out.stdout
+    out = subprocess.run(
+        [
+            sys.executable, "-m", "deep_irl", "plan", f"export={tmp_path / 'export'}",
+            "features=pkg://datasets/car_lattice.npz", "path=3", f"out={tmp_path / 'p.png'}", "json=true",
+        ],
+        capture_output=True, text=True, cwd=tmp_path,
+    )  # fmt: skip
+    assert out.returncode == 0, out.stdout + out.stderr
     r = json.loads(out.stdout.strip().splitlines()[-1])
-    assert r["reachable"] and (tmp_path / "p.png").stat().st_size > 10_000
+    assert r["reachable"] and "expert_learned_cost" in r and (tmp_path / "p.png").stat().st_size > 10_000
+    # the export's primitive file is checked against the card when the export is loaded
+    from deep_irl.export.loader import ModelFileError, load_reward_model
+
+    prim_file = tmp_path / "export" / "primitives.json"
+    prim_file.write_text(prim_file.read_text().replace('"turning_radius": 1.0', '"turning_radius": 1.5'))
+    with pytest.raises(ModelFileError, match=r"primitives.json: SHA-256 .* differs from the model card's"):
+        load_reward_model(tmp_path / "export")
+    prim_file.unlink()
+    with pytest.raises(ModelFileError, match="primitive file is missing"):
+        load_reward_model(tmp_path / "export")
 
 
 def test_primitives_command_writes_a_readable_file(tmp_path):

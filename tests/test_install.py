@@ -8,7 +8,8 @@ import textwrap
 import zipfile
 
 import pytest
-from conftest import sh
+
+from deep_irl.testing.shell import sh
 
 
 @pytest.mark.slow

@@ -237,3 +237,9 @@ def test_the_map_expert_on_a_small_map_of_its_own(tmp_path):
         best = least_cost_path(ds.passable[0], cost, tuple(p[0]), tuple(p[-1]))
         assert abs(path_cost(cost, p) - path_cost(cost, best)) < 1e-9
     assert np.allclose(ds.true_reward[0][ds.passable[0]], -cost[ds.passable[0]])
+    win = map_expert_dataset(
+        load_ros_map(tmp_path / "m.yaml"), (2, 1, 1), seed=1, min_m=0.5, max_m=1.5, margin=3
+    )
+    assert win.n_maps == len(win) == 4 and win.map_group.tolist() == [0, 0, 1, 2]
+    for j, p in enumerate(win.trajectories):
+        assert win.goals[j][tuple(p[-1])] and win.goals[j].sum() == 1  # its own goal, at its end

@@ -106,6 +106,7 @@ def test_early_stopping_and_best_selection(tmp_path):
             "trainer.eval_every=2",
             "trainer.early_stop_patience=2",
             "optim.lr=0.5",
+            "trainer.diverge_patience=0",  # lr 0.5 overfits far past 2x the untrained NLL: not this test's rule
             "trainer.select=best",
             "trainer.checkpoint_every=10",
         ]

@@ -6,6 +6,8 @@ horizon: demos     # demos: finite, T = longest demonstration of the batch (each
 gamma: null        # null: 1.0 with a finite horizon
 method: auto       # auto | log | partition
 compile: false     # torch.compile the per-step kernels (pays a warm-up of seconds per shape)
+memory_gb: 4       # budget for the recursion's kept slices; beyond it the plan keeps checkpoints and
+                   # recomputes segments (memory ~ sqrt(T); docs/planner.md). null: keep every slice
 horizon_factor: 1.0  # with horizon=demos: plan each demonstration of L states over ceil(factor * L) steps
 reach_goal: false    # only trajectories that reach a goal count (goal-directed data; V_T = -inf)
 align: end           # end: a demonstration ends at the horizon (or a goal); start: it starts at step 0

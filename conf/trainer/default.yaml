@@ -16,6 +16,11 @@ lr_schedule: constant   # constant | cosine: optim.lr decays to lr_min_factor x 
 lr_min_factor: 0.1
 warmup_steps: 0         # linear warm-up of the learning rate over the first steps
 early_stop_patience: 0  # stop after this many validations (every eval_every steps) without a better val NLL; 0: never
+track_visitation: true  # likelihood objective: also each batch's expected visitations (train/visitation_l1;
+                        # one more forward pass per step: off for large maps)
+diverge_factor: 2.0     # the divergence rule: a validation whose val NLL is NaN/inf or above diverge_factor x the lower
+diverge_patience: 2     # of (the best val NLL so far, the untrained model's) never becomes best; diverge_patience of them
+                        # in a row stop the run: exit 3, best.safetensors kept (0: never; docs/reliability.md)
 select: last            # the model a run reports and exports: last (the last step) | best (best val NLL,
                         # checkpoints/best.safetensors)
 objective: visitation   # visitation: MaxEnt gradient D - D_E (fast, no graph) | likelihood: exact demo NLL by autograd

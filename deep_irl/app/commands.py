@@ -17,10 +17,12 @@ from omegaconf import DictConfig
 from deep_irl.app.config import ConfigError
 from deep_irl.data import DatasetError
 from deep_irl.errors import SettingError
-from deep_irl.export.loader import FeatureMismatchError, ModelOutputError
+from deep_irl.export.loader import FeatureMismatchError, ModelFileError, ModelOutputError
 from deep_irl.export.onnx_model import ExportError
+from deep_irl.files import DiskFullError
 from deep_irl.io.bags import BagError
 from deep_irl.mdp.primitives import PrimitiveError
+from deep_irl.planning.checks import UnreachableGoalError
 from deep_irl.training.checkpoint import CheckpointError
 from deep_irl.training.loop import TrainingDiverged
 
@@ -35,6 +37,9 @@ USER_ERRORS: tuple[type[BaseException], ...] = (
     ExportError,
     FeatureMismatchError,
     ModelOutputError,
+    ModelFileError,
+    UnreachableGoalError,
+    DiskFullError,
     SettingError,
     PrimitiveError,
     BagError,
@@ -51,9 +56,13 @@ SETTING_KEYS = {
     "lane_changes": "data.lane_changes",
     "densities": "data.densities",
     "augment": "data.augment",
+    "primitives": "data.primitives",
+    "windows": "data.windows",
     "max_array_gb": "data.max_array_gb",
     "lr": "optim.lr",
     "grad_clip": "trainer.grad_clip",
+    "diverge_factor": "trainer.diverge_factor",
+    "diverge_patience": "trainer.diverge_patience",
 }
 
 

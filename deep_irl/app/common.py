@@ -87,20 +87,22 @@ def display_path(p: str | os.PathLike) -> str:
 
 
 # ---------------------------------------------------------------------- device, splits, problems
-def resolve_device(name: str) -> torch.device:
-    """``cpu``, ``cuda``, ``cuda:N`` or ``auto`` (CUDA when available)."""
+def resolve_device(name: str, key: str = "device") -> torch.device:
+    """``cpu``, ``cuda``, ``cuda:N`` or ``auto`` (CUDA when available); ``key``: the config key
+    that set it, for the message."""
     if name == "auto":
         return torch.device("cuda" if torch.cuda.is_available() else "cpu")
     dev = torch.device(name)
     if dev.type == "cuda" and not torch.cuda.is_available():
-        raise ConfigError(f"device={name} but no CUDA device is available; use cpu or auto")
+        raise ConfigError(f"{key}={name} but no CUDA device is available; use {key}=cpu or {key}=auto")
     return dev
 
 
 def load_data(cfg: DictConfig) -> Dataset:
     """The run's dataset file (``data.path``) with the run's dataset rules applied
     (:func:`deep_irl.data.rules.read_dataset`: ``data.max_array_gb``, ``data.target_speeds``,
-    ``data.collisions``, ``data.lane_changes``, ``data.densities``, ``data.incomplete``)."""
+    ``data.collisions``, ``data.lane_changes``, ``data.densities``, ``data.incomplete``,
+    ``data.primitives``)."""
     d = cfg.data
     speeds, densities = d.get("target_speeds"), d.get("densities")
     return read_dataset(
@@ -111,6 +113,7 @@ def load_data(cfg: DictConfig) -> Dataset:
         lane_changes=d.get("lane_changes"),
         densities=None if densities is None else list(densities),
         incomplete=str(d.get("incomplete") or "truncate"),
+        primitives=resolve_path(d.primitives) if d.get("primitives") else None,
     )
 
 
@@ -123,6 +126,7 @@ def load_splits(cfg: DictConfig) -> tuple[Dataset, ...]:
         int(d.split_seed),
         max_maps=d.get("max_maps"),
         demos_per_map=d.get("demos_per_map"),
+        windows=d.get("windows"),
         augment=str(d.get("augment") or "none"),
     )
 

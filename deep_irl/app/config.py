@@ -140,6 +140,7 @@ TRAIN_RULES: dict[str, Rule] = {
     "data.max_maps": integer(1, nullable=True),
     "data.world_gamma": number(0.0, 1.0, lo_open=True, nullable=True),
     "data.augment": one_of("none", "flips", "d4"),
+    "data.windows": integer(0, nullable=True),
     "data.incomplete": one_of("truncate", "drop", "error"),
     "data.max_array_gb": number(0.0, lo_open=True),
     "data.style": one_of(*STYLES),
@@ -175,6 +176,9 @@ TRAIN_RULES: dict[str, Rule] = {
     "trainer.lr_min_factor": number(0.0, 1.0),
     "trainer.warmup_steps": integer(0),
     "trainer.early_stop_patience": integer(0),
+    "trainer.track_visitation": boolean,
+    "trainer.diverge_factor": number(1.0, lo_open=True),
+    "trainer.diverge_patience": integer(0),
     "trainer.select": one_of("last", "best"),
     "trainer.objective": one_of("visitation", "likelihood"),
     "trainer.reward_l2": number(0.0),
@@ -199,6 +203,8 @@ EVAL_RULES: dict[str, Rule] = {
     "driving.density": number(0.0, lo_open=True, nullable=True),
     "driving.simulation_frequency": integer(1, nullable=True),
     "driving.max_steps": integer(1, nullable=True),
+    "driving.lanes_count": integer(1, nullable=True),
+    "driving.vehicles_count": integer(0, nullable=True),
     "driving.style": one_of(None, *STYLES),
 }
 

@@ -22,6 +22,7 @@ from omegaconf import DictConfig
 from deep_irl.app.commands import run_command
 from deep_irl.app.common import CONF_DIR, display_path, resolve_path
 from deep_irl.app.config import ConfigError
+from deep_irl.app.overrides import start_command
 from deep_irl.data import GridDataset, load_dataset
 from deep_irl.export.costmap import save_costmap
 from deep_irl.export.loader import RewardModel, load_reward_model
@@ -76,13 +77,14 @@ def map_inputs(
         )
     if src.suffix == ".npy":
         feats = _load_npy(src, "features")
+        names = list(cfg.feature_names) if cfg.get("feature_names") else None
+        _check_finite(src, feats, names)
         passable = (
             _load_npy(resolve_path(cfg.passable), "passable")
             if cfg.get("passable")
             else np.ones(feats.shape[-2:], bool)
         )
         origin = tuple(cfg.origin) if cfg.get("origin") else (0.0, 0.0)
-        names = list(cfg.feature_names) if cfg.get("feature_names") else None
         return feats, passable.astype(bool), float(cfg.get("resolution") or 1.0), origin, names
     raise ConfigError(f"{src}: features must be a ROS map .yaml, a dataset .npz or a (C, H, W) .npy")
 
@@ -94,6 +96,23 @@ def _load_npy(path: Path, what: str) -> np.ndarray:
         return np.load(path, allow_pickle=False)
     except (ValueError, OSError, EOFError) as e:
         raise ConfigError(f"{path}: not a readable {what} .npy ({e}); save it with numpy.save") from e
+
+
+def _check_finite(path: Path, feats: np.ndarray, names: list[str] | None) -> None:
+    """A NaN/inf in a (C, H, W) features .npy, named by file, channel and first bad cell (the
+    model's own check could name only itself)."""
+    if feats.ndim != 3 or not np.issubdtype(feats.dtype, np.number):
+        return  # the model's check says what shape and type it wants
+    bad = ~np.isfinite(feats)
+    if bad.any():
+        c, y, x = (int(i) for i in np.argwhere(bad)[0])
+        name = f" ({names[c]!r})" if names and c < len(names) else ""
+        channels = [int(i) for i in np.nonzero(bad.any(axis=(1, 2)))[0]]
+        raise ConfigError(
+            f"{path}: features must be finite: channel {c}{name} holds {feats[c, y, x]} at cell "
+            f"(row {y}, col {x}) ({int(bad.sum())} non-finite values in all, in channels {channels}); "
+            "replace them with values the channel means there (e.g. numpy.nan_to_num) and save again"
+        )
 
 
 def default_out(cfg: DictConfig, export: Path) -> Path:
@@ -132,6 +151,7 @@ def _hydra_main(cfg: DictConfig) -> None:
 
 def main() -> None:
     """Entry point of ``deep-irl-costmap``."""
+    start_command("deep-irl-costmap", "costmap", log)
     _hydra_main()
 
 

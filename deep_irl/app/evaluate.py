@@ -34,6 +34,7 @@ from deep_irl.app.common import (
     world_gamma,
 )
 from deep_irl.app.config import EVAL_RULES, ConfigError, check_config
+from deep_irl.app.overrides import start_command
 from deep_irl.data import TTCLatticeDataset
 from deep_irl.data.rules import LATTICE_RULES
 from deep_irl.eval.split_metrics import evaluate_split
@@ -58,14 +59,16 @@ def run_eval(cfg: DictConfig) -> dict:
         if cfg.split not in parts:
             raise ConfigError(f"deep-irl-eval: split={cfg.split} does not exist in this run's data.split")
         ds = parts[cfg.split]
-    problem = problem_from_cfg(ds, planner_spec(run_cfg.planner, "deep-irl-eval"), device)
+    # The model first: data with other channels (data_path=) is refused naming both channel lists,
+    # before the run's planner rules judge data they were never meant for.
     model, _ = load_trained(
         path,
-        problem.n_channels,
+        len(ds.feature_names),
         device,
-        feature_names=problem.feature_names,
+        feature_names=list(ds.feature_names),
         **ds.model_kwargs,
     )
+    problem = problem_from_cfg(ds, planner_spec(run_cfg.planner, "deep-irl-eval"), device)
     metrics = evaluate_split(
         model,
         problem,
@@ -89,10 +92,10 @@ def run_eval(cfg: DictConfig) -> dict:
 
 def driving_settings(d: DictConfig, ds: TTCLatticeDataset):
     """(HighwaySettings, expert style) for closed-loop driving: the dataset's env id and config
-    (meta.env_id / env_config), overridden by driving.env_id / density / simulation_frequency; the
-    traffic features on when the dataset has them; the lattice rules the dataset was collected
-    with (meta.collisions / meta.lane_changes, highway-env's before they were recorded); the style
-    from driving.style or meta.style."""
+    (meta.env_id / env_config), overridden by driving.env_id / density / simulation_frequency /
+    lanes_count / vehicles_count; the traffic features on when the dataset has them; the lattice
+    rules the dataset was collected with (meta.collisions / meta.lane_changes, highway-env's before
+    they were recorded); the style from driving.style or meta.style."""
     from deep_irl.envs.highway import DRIVER_FEATURE_NAMES, EXPERT_SETTINGS, HighwaySettings
 
     meta = ds.meta or {}
@@ -101,6 +104,9 @@ def driving_settings(d: DictConfig, ds: TTCLatticeDataset):
         config["vehicles_density"] = float(d.density)
     if d.get("simulation_frequency") is not None:
         config["simulation_frequency"] = int(d.simulation_frequency)
+    for key in ("lanes_count", "vehicles_count"):  # highway-env's own config keys
+        if d.get(key) is not None:
+            config[key] = int(d[key])
     settings = HighwaySettings(
         env_id=str(d.get("env_id") or meta.get("env_id") or EXPERT_SETTINGS.env_id),
         config=config,
@@ -160,6 +166,7 @@ def _hydra_main(cfg: DictConfig) -> None:
 
 def main() -> None:
     """Entry point of ``deep-irl-eval``."""
+    start_command("deep-irl-eval", "eval", log)
     _hydra_main()
 
 

@@ -29,7 +29,9 @@ from deep_irl.app.common import (
     run_dir_of_checkpoint,
 )
 from deep_irl.app.config import ConfigError
+from deep_irl.app.overrides import start_command
 from deep_irl.data import PoseLatticeDataset, load_dataset
+from deep_irl.data.rules import use_primitives
 from deep_irl.export.onnx_model import export_model, sha256
 from deep_irl.mdp.primitives import FEATURE_NAMES
 from deep_irl.training.checkpoint import read_metadata
@@ -53,7 +55,7 @@ def source_commit() -> str | None:
 
 def run_export(cfg: DictConfig) -> dict:
     """``deep-irl-export``: export ``cfg.ckpt`` to ``cfg.out`` and print what was written."""
-    card = export_run(cfg.ckpt, cfg.out, cfg.get("opset"))
+    card = export_run(cfg.ckpt, cfg.out, cfg.get("opset"), data_path=cfg.get("data_path"))
     out = Path(card["provenance"]["export_dir"])
     onnx = card["onnx"]
     print(
@@ -63,22 +65,44 @@ def run_export(cfg: DictConfig) -> dict:
     names = ["reward.onnx", "weights.safetensors", "config.yaml", "model_card.json"]
     if "lattice" in card:
         names.append("primitives.json")
-        print(f"lattice: primitive weights {card['lattice']['primitive_weights']}")
+        lat = card["lattice"]
+        costs = ", ".join(f"{k} {v:.4g}" for k, v in lat["primitive_costs"].items())
+        notes = [
+            f"{k} folded into {v['into']} (x{v['ratio']:.4g})"
+            for k, v in lat["collinear_features"]["folded"].items()
+        ]
+        notes += [f"no primitive has {k}" for k in lat["collinear_features"]["absent"]]
+        print(f"lattice: primitive costs {costs}" + (f" ({'; '.join(notes)})" if notes else ""))
     for name in names:
         print(f"  {display_path(out / name)}")
     return card
 
 
-def export_run(ckpt: str | Path, out: str | Path | None = None, opset: int | None = None) -> dict:
+def export_run(
+    ckpt: str | Path,
+    out: str | Path | None = None,
+    opset: int | None = None,
+    data_path: str | Path | None = None,
+) -> dict:
     """Export a run (its directory or checkpoint) to ``out`` (default ``<run dir>/export``); returns
-    the model card."""
+    the model card. ``data_path``: the run's training dataset where it is now, when it has moved
+    since training (default: the ``data.path`` the run recorded)."""
     ckpt = checkpoint_path(ckpt)
     meta = read_metadata(ckpt)
     run_cfg = OmegaConf.create(meta["config"])
     run_dir = run_dir_of_checkpoint(ckpt)
     out = resolve_path(out) if out else run_dir / "export"
-    data_path = resolve_path(run_cfg.data.path)
+    data_path = resolve_path(data_path or run_cfg.data.path)
+    if not data_path.is_file():
+        raise ConfigError(
+            f"{data_path}: the run's training dataset is not there (moved or deleted since training). "
+            "The export reads it for the model card (its channel names and units, how features are "
+            "extracted from a map, the maps and demonstrations it holds; a lattice's primitives): "
+            "give its new place with data_path=<file>"
+        )
     ds = load_dataset(data_path)
+    if run_cfg.data.get("primitives"):  # the run drove its paths with another primitive file
+        ds = use_primitives(ds, resolve_path(run_cfg.data.primitives))
     model, _ = load_trained(ckpt, len(ds.feature_names), feature_names=ds.feature_names, **ds.model_kwargs)
     card_extra = None
     if isinstance(ds, PoseLatticeDataset):
@@ -100,6 +124,7 @@ def export_run(ckpt: str | Path, out: str | Path | None = None, opset: int | Non
     trained_on = extra.get("trained_on", {})
     training = {
         "data": str(run_cfg.data.path),
+        **({"data_read_from": str(data_path)} if data_path != resolve_path(run_cfg.data.path) else {}),
         "data_sha256": sha256(data_path),
         "maps": ds.n_maps,
         "demonstrations": len(ds),
@@ -154,7 +179,16 @@ def lattice_card(model, ds, out: Path) -> tuple[dict, object, object]:
             "grid_resolution_m": prims.grid_resolution,
             "number_of_primitives": len(prims),
             "primitive_features": list(FEATURE_NAMES),
-            "primitive_weights": model.weight_dict(),
+            "primitive_weights": model.weight_dict(),  # w of w . phi(p), exactly (what a planner uses)
+            # the costs these primitives let the data tell apart (8 headings: turn and heading change
+            # move together, one cost per turn; a forward-only file: no reverse cost)
+            "primitive_costs": prims.penalty_costs(model.weight_dict()),
+            "collinear_features": {
+                "folded": {
+                    k: {"into": v[0], "ratio": v[1]} for k, v in prims.collinear_features()["folded"].items()
+                },
+                "absent": prims.collinear_features()["absent"],
+            },
             "length_unit": "cells (trajectory_length / grid_resolution)",
         }
     }
@@ -168,6 +202,7 @@ def _hydra_main(cfg: DictConfig) -> None:
 
 def main() -> None:
     """Entry point of ``deep-irl-export``."""
+    start_command("deep-irl-export", "export", log)
     _hydra_main()
 
 

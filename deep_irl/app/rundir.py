@@ -59,9 +59,14 @@ RESUME_MAY_CHANGE = (
     "trainer.success_tolerance",
     "trainer.select",
     "trainer.early_stop_patience",
+    "trainer.track_visitation",
+    "trainer.diverge_factor",
+    "trainer.diverge_patience",
     "trainer.threads",
     "trainer.device",
     "data.max_array_gb",
+    "planner.memory_gb",  # how much the planner keeps, not what it plans (the same plan to rounding)
+    "planner._target_",  # recorded since the planner group builds a PlannerSpec
     "optim.lr",
     "logger.",
     "paths.",
@@ -74,7 +79,11 @@ RESUME_MAY_CHANGE = (
 
 # Keys added to the config after a checkpoint may have been written: such a checkpoint ran as
 # with these values (a demonstration cut short was kept as given).
-DEFAULTS_OF_NEWER_KEYS = {"data.incomplete": "truncate", "overwrite": False}
+DEFAULTS_OF_NEWER_KEYS = {
+    "data.incomplete": "truncate",
+    "overwrite": False,
+    "data.windows": None,  # whole maps (before windows existed)
+}
 
 
 class RunDirError(ConfigError):
@@ -355,8 +364,7 @@ def prepare(run_dir: Path, config: dict, resume: str, overwrite: bool, main: boo
     if held and not overwrite:
         raise RunDirError(
             f"{run_dir}: holds a {_describe_run(run_dir, last)} ({', '.join(p.name for p in held)}). "
-            "Continue it with trainer.resume=true, replace it with overwrite=true, or pick another "
-            "hydra.run.dir."
+            f"{_ways_on(last, config)}replace it with overwrite=true, or pick another hydra.run.dir."
         )
     if held and main:
         removed = []
@@ -383,6 +391,24 @@ def preflight(run_dir: Path, config: dict, resume: str, overwrite: bool) -> None
     command leaves a previous run's directory exactly as it was."""
     RunLock(run_dir).check()
     prepare(run_dir, config, resume, overwrite, main=False)
+
+
+def _ways_on(last: Path, config: dict) -> str:
+    """``Continue it with trainer.resume=true, `` where that would work with this command's
+    config; else why it would not (the start of the run directory's way-out sentence)."""
+    if not last.exists():
+        return "It has no last.safetensors to resume from: "
+    try:
+        old = read_metadata(last).get("config") or {}
+    except (ValueError, OSError):
+        return "Its last checkpoint is unreadable: "
+    if ((old.get("trainer") or {}).get("algorithm")) == "apprenticeship":
+        return "The apprenticeship baseline does not resume: "
+    diffs = config_differences(old, config)
+    if diffs:
+        more = f" and {len(diffs) - 2} more" if len(diffs) > 2 else ""
+        return f"It cannot be resumed with this config ({'; '.join(diffs[:2])}{more}): "
+    return "Continue it with trainer.resume=true (trainer.steps=<more> to train longer), "
 
 
 def _describe_run(run_dir: Path, last: Path) -> str:

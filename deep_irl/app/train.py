@@ -50,6 +50,7 @@ from deep_irl.app.common import (
     world_gamma,
 )
 from deep_irl.app.config import TRAIN_RULES, ConfigError, check_config, check_data_choice
+from deep_irl.app.overrides import check_overrides, print_error, start_command
 from deep_irl.data import Problem
 from deep_irl.data.augment import GROUPS
 from deep_irl.eval.split_metrics import evaluate_split
@@ -101,6 +102,9 @@ def fit_settings(cfg: DictConfig) -> FitSettings:
         lr_min_factor=float(t.get("lr_min_factor", 0.1)),
         warmup_steps=int(t.get("warmup_steps", 0)),
         early_stop_patience=int(t.get("early_stop_patience", 0)),
+        track_visitation=bool(t.get("track_visitation", True)),
+        diverge_factor=float(t.get("diverge_factor", 2.0)),
+        diverge_patience=int(t.get("diverge_patience", 2)),
     )
 
 
@@ -122,6 +126,8 @@ def run(cfg: DictConfig, run_dir: str | Path, overrides: Sequence[str] = ()) -> 
     planner = planner_spec(cfg.planner)
     with open_dict(cfg):
         cfg.data.path = canonical_path(cfg.data.path)
+        if cfg.data.get("primitives"):  # recorded like data.path: valid from any folder
+            cfg.data.primitives = canonical_path(cfg.data.primitives)
     job = distributed.from_env()
     run_dir = Path(run_dir).resolve()
     lock = rundir.RunLock(run_dir)
@@ -165,7 +171,7 @@ def _run_locked(cfg: DictConfig, planner, run_dir: Path, overrides: Sequence[str
     rng = np.random.default_rng(seed)
     torch.set_num_threads(int(cfg.trainer.get("threads") or torch.get_num_threads()))
 
-    job, device = distributed.setup(resolve_device(cfg.trainer.device))
+    job, device = distributed.setup(resolve_device(cfg.trainer.device, "trainer.device"))
     splits = dict(zip(("train", "val", "test"), load_splits(cfg), strict=False))
     problems = {
         name: problem_from_cfg(ds, planner, device)
@@ -240,6 +246,7 @@ def _run_locked(cfg: DictConfig, planner, run_dir: Path, overrides: Sequence[str
                     cfg.optim.lr,
                     step,
                 )
+            best.update(meta["extra"].get("best", {}))  # the untrained model's val/nll too
             if best_ckpt.exists():
                 best.update(read_metadata(best_ckpt)["extra"].get("best", {}))
             log.info("resumed from %s at step %d", display_path(start.checkpoint), step)
@@ -261,6 +268,18 @@ def _run_locked(cfg: DictConfig, planner, run_dir: Path, overrides: Sequence[str
             )
 
         val_p = problems.get("val")
+        settings = fit_settings(cfg)
+        if (
+            start.checkpoint is None
+            and job.is_main  # rank 0 alone validates
+            and val_p is not None
+            and settings.eval_every
+            and settings.diverge_patience
+        ):
+            # The divergence rule's reference besides the best: a run whose validations are all far
+            # worse than its untrained model has no best model to keep (docs/reliability.md).
+            best["untrained_val_nll"] = float(evaluate_on(model, val_p, paths=False)["nll"])
+            log.info("step 0: val/nll %.4g (the untrained model)", best["untrained_val_nll"])
 
         def validate(net, at_step: int, final: bool) -> dict:
             return evaluate_on(net, val_p, final or bool(tcfg.eval_paths))
@@ -274,7 +293,7 @@ def _run_locked(cfg: DictConfig, planner, run_dir: Path, overrides: Sequence[str
                 distributed.wrap(model, job, device),
                 optimizer,
                 train_p,
-                fit_settings(cfg),
+                settings,
                 rng,
                 step=step,
                 history=history,
@@ -284,17 +303,19 @@ def _run_locked(cfg: DictConfig, planner, run_dir: Path, overrides: Sequence[str
                 checkpoint=lambda s, h: save(last_ckpt, s, h),
                 on_best=on_best,
                 best=(best["step"], best["val/nll"]),
+                untrained_nll=float(best.get("untrained_val_nll", math.inf)),
                 job=job,
             )
         except TrainingDiverged as e:
             logger.close()
             raise TrainingDiverged(
-                f"{e} Kept: {_kept(last_ckpt, best_ckpt)}. Resume from there with a lower "
-                "learning rate: trainer.resume=true optim.lr=<smaller>.",
+                f"{e} {_after_divergence(last_ckpt, best_ckpt, e.diverged_from)}",
                 e.step,
                 e.loss,
                 e.grad_norm,
                 e.lr,
+                e.settings,
+                e.diverged_from,
             ) from None
     train_seconds = time.perf_counter() - t_start
     if not job.is_main:  # rank 0 evaluates and writes; the others are done
@@ -337,15 +358,33 @@ def _run_locked(cfg: DictConfig, planner, run_dir: Path, overrides: Sequence[str
     return TrainResult(metrics, model, problems, run_dir, history)
 
 
-def _kept(last: Path, best: Path) -> str:
-    out = []
+def _after_divergence(last: Path, best: Path, diverged_from: int) -> str:
+    """What a diverged run kept and what works next (only the ways that work from here: no resume
+    without a last checkpoint, nor from one written after the divergence began)."""
+    kept, last_step = {}, None
     for p in (last, best):
         if p.exists():
             meta = read_metadata(p)
             b = meta["extra"].get("best", {})
             nll = f", val/nll {b['val/nll']:.4g}" if p == best and b.get("step") is not None else ""
-            out.append(f"{display_path(p)} (step {meta['step']}{nll})")
-    return ", ".join(out) if out else "no checkpoint yet (the run diverged before its first one)"
+            kept[p] = f"{display_path(p)} (step {meta['step']}{nll})"
+            last_step = int(meta["step"]) if p == last else last_step
+    if not kept:
+        return (
+            "Kept: no checkpoint (the run diverged before its first one). Train again with a lower "
+            "learning rate: overwrite=true optim.lr=<smaller>."
+        )
+    text = f"Kept: {', '.join(kept.values())}."
+    if best in kept:
+        text += f" The best model: ckpt={display_path(best)} for deep-irl-eval and deep-irl-export."
+    if last_step is not None and last_step >= diverged_from:
+        text += f" ({last.name} is of step {last_step}, after the divergence began at step {diverged_from}.)"
+    elif last in kept:
+        return text + (
+            f" Continue from {last.name} with a lower learning rate: trainer.resume=true optim.lr=<smaller>, "
+            "or start again: overwrite=true optim.lr=<smaller>."
+        )
+    return text + " Train again with a lower learning rate: overwrite=true optim.lr=<smaller>."
 
 
 def _flat_hparams(cfg: DictConfig) -> dict:
@@ -381,6 +420,7 @@ def compose_config(
     from hydra.core.global_hydra import GlobalHydra
 
     overrides = list(overrides)
+    check_overrides({"dataset": "deep-irl-data"}.get(name, f"deep-irl-{name}"), name, overrides, config_dir)
     if config_dir is not None:
         overrides.append(f"hydra.searchpath=[file://{Path(config_dir).resolve()}]")
     GlobalHydra.instance().clear()
@@ -459,6 +499,7 @@ def _hydra_main(cfg: DictConfig) -> float | None:
 
 def main() -> None:
     """Entry point of ``deep-irl-train``."""
+    start_command("deep-irl-train", "train", log)
     preflight(sys.argv[1:])
     _hydra_main()
 
@@ -494,12 +535,13 @@ def preflight(argv: Sequence[str]) -> None:
         planner_spec(cfg.planner)
         with open_dict(cfg):
             cfg.data.path = canonical_path(cfg.data.path)
+        if cfg.data.get("primitives"):  # recorded like data.path: valid from any folder
+            cfg.data.primitives = canonical_path(cfg.data.primitives)
         resolved = OmegaConf.to_container(cfg, resolve=True)
         resume = rundir.resume_mode(cfg.trainer.resume)
         rundir.preflight(Path(dirs[-1]).expanduser().resolve(), resolved, resume, bool(cfg.get("overwrite")))
     except USER_ERRORS as e:
-        stamp = datetime.now().strftime("%Y-%m-%d %H:%M:%S,%f")[:-3]
-        print(f"[{stamp}][deep_irl.train][ERROR] - {user_message(e)}", flush=True)
+        print_error(log.name, user_message(e))
         sys.exit(EXIT_BAD_INPUT)
     except Exception:  # noqa: BLE001 - not ours to judge here: Hydra reports it as usual
         return

@@ -16,11 +16,12 @@ share (header, per-map feature stacks, actions) live here once. docs/data.md doc
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 from abc import ABC, abstractmethod
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import ClassVar
 
 import numpy as np
@@ -144,12 +145,13 @@ class Dataset(ABC):
     def _fail(self, what: str, fix: str, settings: tuple[str, ...] = ()) -> None:
         raise DatasetError(f"{self.source}: {what}. {fix}", settings)
 
-    def _map_subset(self, sel: Selection) -> dict:
-        """The fields a subset of a grid-map kind changes besides its demonstrations: the maps'
-        features and masks, cell sizes, origins, groups, the re-numbered ``traj_map`` and a copy of
-        ``meta`` (for ``dataclasses.replace``)."""
+    def _map_subset(self, map_indices: Sequence[int], per_map: tuple[str, ...], per_demo: tuple[str, ...]):
+        """The maps ``map_indices`` and their demonstrations, for the grid-map kinds: the maps'
+        features, masks, cell sizes, origins and groups, the lists named in ``per_map`` and
+        ``per_demo`` (None stays None), the re-numbered ``traj_map`` and a copy of ``meta``."""
+        sel = Selection.of(self.traj_map, map_indices)
         idx = sel.maps
-        return {
+        fields = {
             "features": sel.per_map(self.features),
             "passable": sel.per_map(self.passable),
             "cell_size": self.cell_size[idx],
@@ -157,7 +159,10 @@ class Dataset(ABC):
             "map_group": None if self.map_group is None else self.map_group[idx],
             "traj_map": sel.traj_map,
             "meta": dict(self.meta),
+            **{k: sel.per_map(getattr(self, k)) for k in per_map},
+            **{k: sel.per_demo(getattr(self, k)) for k in per_demo},
         }
+        return dataclasses.replace(self, **fields)
 
     def _check_feature_names(self, units: list[str] | None) -> None:
         """At least one channel, each named once, one unit per channel when units are given."""
@@ -220,6 +225,40 @@ class Selection:
     def per_demo(self, xs: list | None) -> list | None:
         """The selected demonstrations' entries of a per-demonstration list (None stays None)."""
         return None if xs is None else [xs[j] for j in self.demos]
+
+
+@dataclass(kw_only=True)
+class MapDataset(Dataset):
+    """What the grid-map kinds (grid, pose lattice) hold besides their demonstrations: N maps of
+    features (C, H_i, W_i) float32 in ``feature_names`` order and passable masks (H_i, W_i), metres
+    per cell ``cell_size`` (N,), the world (x, y) of each map's lower-left corner ``origin``
+    (N, 2) (ROS convention: row H - 1, column 0), optional ``feature_units`` and ``map_group``
+    (maps that stay on one side of a split), ``meta`` (provenance) and ``source`` (the file)."""
+
+    features: list[np.ndarray]
+    passable: list[np.ndarray]
+    feature_names: list[str]
+    cell_size: np.ndarray | None = None
+    origin: np.ndarray | None = None
+    feature_units: list[str] | None = None
+    map_group: np.ndarray | None = None
+    meta: dict = field(default_factory=dict)
+    source: str = "<memory>"
+
+    @property
+    def n_maps(self) -> int:
+        return len(self.features)
+
+    def _map_arrays(self, default_cell_size: float) -> None:
+        """Normalise the shared arrays (called first in each kind's ``__post_init__``)."""
+        n = len(self.features)
+        self.traj_map = index_array(self.traj_map, "traj_map", self.source)
+        if self.map_group is not None:
+            self.map_group = index_array(self.map_group, "map_group", self.source)
+        cell = np.full(n, default_cell_size) if self.cell_size is None else self.cell_size
+        self.cell_size = np.asarray(cell, dtype=np.float64).reshape(-1)
+        origin = np.zeros((n, 2)) if self.origin is None else self.origin
+        self.origin = np.asarray(origin, dtype=np.float64).reshape(-1, 2)
 
 
 def register(cls: type[Dataset]) -> type[Dataset]:

@@ -12,17 +12,15 @@ from __future__ import annotations
 import dataclasses
 import os
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 import torch
 
 from deep_irl.data.archive import Archive, DatasetError
 from deep_irl.data.base import (
-    Dataset,
+    MapDataset,
     PlannerInputs,
-    Selection,
-    index_array,
     map_arrays,
     pack,
     per_cell,
@@ -43,8 +41,8 @@ GRID_KEYS = {
 
 
 @register
-@dataclass
-class GridDataset(Dataset):
+@dataclass(kw_only=True)
+class GridDataset(MapDataset):
     """Grid maps with demonstrations.
 
     Attributes:
@@ -66,44 +64,22 @@ class GridDataset(Dataset):
         meta: free-form provenance (generator, seed, ...); JSON-serialisable values.
     """
 
-    features: list[np.ndarray]
-    passable: list[np.ndarray]
-    feature_names: list[str]
     trajectories: list[np.ndarray]
     traj_map: np.ndarray
     actions: list[np.ndarray] | None = None
     goals: list[np.ndarray] | None = None
     true_reward: list[np.ndarray] | None = None
-    cell_size: np.ndarray | None = None
-    origin: np.ndarray | None = None
     connectivity: int = 8
     invalid: str = "mask"
     slip: float = 0.0
-    feature_units: list[str] | None = None
-    map_group: np.ndarray | None = None
-    meta: dict = field(default_factory=dict)
-    source: str = "<memory>"
 
     kind = "grid"
 
     def __post_init__(self) -> None:
-        n = len(self.features)
-        if self.map_group is not None:
-            self.map_group = index_array(self.map_group, "map_group", self.source)
-        self.traj_map = index_array(self.traj_map, "traj_map", self.source)
-        if self.cell_size is None:
-            self.cell_size = np.ones(n)
-        if self.origin is None:
-            self.origin = np.zeros((n, 2))
-        self.cell_size = np.asarray(self.cell_size, dtype=np.float64).reshape(-1)
-        self.origin = np.asarray(self.origin, dtype=np.float64).reshape(-1, 2)
+        self._map_arrays(default_cell_size=1.0)
         self.validate()
 
     # ------------------------------------------------------------------ basic facts
-    @property
-    def n_maps(self) -> int:
-        return len(self.features)
-
     @property
     def n_channels(self) -> int:
         return len(self.feature_names)
@@ -324,15 +300,7 @@ class GridDataset(Dataset):
     # ------------------------------------------------------------------ subsets
     def subset(self, map_indices: Sequence[int]) -> GridDataset:
         """The maps ``map_indices`` (in that order) and their trajectories, re-indexed."""
-        sel = Selection.of(self.traj_map, map_indices)
-        return dataclasses.replace(
-            self,
-            **self._map_subset(sel),
-            trajectories=sel.per_demo(self.trajectories),
-            actions=sel.per_demo(self.actions),
-            goals=sel.per_map(self.goals),
-            true_reward=sel.per_map(self.true_reward),
-        )
+        return self._map_subset(map_indices, ("goals", "true_reward"), ("trajectories", "actions"))
 
     # ------------------------------------------------------------------ tensors for the planner
     def mdp(self, map_indices: Sequence[int] | None = None, device: str | torch.device = "cpu") -> GridMDP:

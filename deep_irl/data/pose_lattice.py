@@ -15,16 +15,14 @@ import dataclasses
 import json
 import os
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 import torch
 
 from deep_irl.data.archive import Archive, DatasetError
 from deep_irl.data.base import (
-    Dataset,
-    Selection,
-    index_array,
+    MapDataset,
     map_arrays,
     pack,
     per_cell,
@@ -46,8 +44,8 @@ PATH_KEYS = {
 
 
 @register
-@dataclass
-class PoseLatticeDataset(Dataset):
+@dataclass(kw_only=True)
+class PoseLatticeDataset(MapDataset):
     """Grid maps with car-like (pose, primitive) demonstrations.
 
     Attributes:
@@ -63,9 +61,6 @@ class PoseLatticeDataset(Dataset):
         stay: the MDP has the *stay* action.
     """
 
-    features: list[np.ndarray]
-    passable: list[np.ndarray]
-    feature_names: list[str]
     primitives: PrimitiveSet
     paths: list[np.ndarray]
     traj_map: np.ndarray
@@ -73,36 +68,18 @@ class PoseLatticeDataset(Dataset):
     goal_poses: list[np.ndarray] | None = None
     true_cell_cost: list[np.ndarray] | None = None
     true_weights: np.ndarray | None = None
-    cell_size: np.ndarray | None = None
-    origin: np.ndarray | None = None
     stay: bool = False
-    feature_units: list[str] | None = None
-    map_group: np.ndarray | None = None
-    meta: dict = field(default_factory=dict)
-    source: str = "<memory>"
 
     kind = KIND
     state_action = True  # the lattice reward is per (pose, primitive): expert visitations per action
 
     def __post_init__(self) -> None:
-        n = len(self.features)
-        self.traj_map = index_array(self.traj_map, "traj_map", self.source)
-        if self.map_group is not None:
-            self.map_group = index_array(self.map_group, "map_group", self.source)
-        self.cell_size = np.asarray(
-            np.full(n, self.primitives.grid_resolution) if self.cell_size is None else self.cell_size,
-            dtype=np.float64,
-        ).reshape(-1)
-        self.origin = np.asarray(np.zeros((n, 2)) if self.origin is None else self.origin, dtype=np.float64)
+        self._map_arrays(default_cell_size=self.primitives.grid_resolution)
         if self.true_weights is not None:
             self.true_weights = np.asarray(self.true_weights, dtype=np.float64)
         self.validate()
 
     # ------------------------------------------------------------------ facts
-    @property
-    def n_maps(self) -> int:
-        return len(self.features)
-
     def __len__(self) -> int:
         return len(self.paths)
 
@@ -220,15 +197,7 @@ class PoseLatticeDataset(Dataset):
     # ------------------------------------------------------------------ subsets
     def subset(self, map_indices: Sequence[int]) -> PoseLatticeDataset:
         """The maps ``map_indices`` (in that order) and their paths, re-indexed."""
-        sel = Selection.of(self.traj_map, map_indices)
-        return dataclasses.replace(
-            self,
-            **self._map_subset(sel),
-            paths=sel.per_demo(self.paths),
-            goal_cells=sel.per_map(self.goal_cells),
-            goal_poses=sel.per_map(self.goal_poses),
-            true_cell_cost=sel.per_map(self.true_cell_cost),
-        )
+        return self._map_subset(map_indices, ("goal_cells", "goal_poses", "true_cell_cost"), ("paths",))
 
     def with_primitives(self, primitives: PrimitiveSet) -> PoseLatticeDataset:
         """The same maps and paths driven with another primitive file (e.g. one with more

@@ -23,6 +23,7 @@ from deep_irl.data.augment import augment as augment_maps
 from deep_irl.data.base import Dataset, load_dataset
 from deep_irl.data.grid import GridDataset
 from deep_irl.data.ttc_lattice import TTCLatticeDataset
+from deep_irl.data.windows import demonstration_windows
 
 log = logging.getLogger("deep_irl")
 
@@ -42,12 +43,17 @@ def read_dataset(
     lane_changes: str | None = None,
     densities: Sequence[float] | None = None,
     incomplete: str = "truncate",
+    primitives: str | os.PathLike | None = None,
 ) -> Dataset:
     """The dataset at ``path`` with the rules above applied. ``target_speeds``, ``collisions``,
     ``lane_changes``: what a driving dataset must have been collected with (None: not checked);
-    ``densities``: keep only the decisions collected at these ``vehicles_density`` values."""
+    ``densities``: keep only the decisions collected at these ``vehicles_density`` values;
+    ``primitives``: a pose-lattice dataset's paths driven with this primitive file instead of its
+    own (:func:`use_primitives`)."""
     limit = None if max_array_gb is None else int(float(max_array_gb) * 2**30)
     ds = load_dataset(path, limit)
+    if primitives is not None:
+        ds = use_primitives(ds, primitives)
     if target_speeds is not None:
         check_target_speeds(ds, [float(v) for v in target_speeds])
     check_lattice_rules(ds, {"collisions": collisions, "lane_changes": lane_changes})
@@ -63,18 +69,22 @@ def split_dataset(
     *,
     max_maps: int | None = None,
     demos_per_map: int | None = None,
+    windows: int | None = None,
     augment: str = "none",
 ) -> tuple[Dataset, ...]:
     """The dataset's train / val [/ test] parts, split by map or map group with ``split_seed``;
     ``max_maps``: the first maps only; ``demos_per_map``: at most that many demonstrations per
-    training map; ``augment``: the training maps under the grid's symmetries (held-out maps stay
-    as recorded)."""
+    training map; ``windows``: train on a window around each demonstration, its bounding box
+    grown by this many cells (:mod:`deep_irl.data.windows`; None: the whole maps); ``augment``:
+    the training maps under the grid's symmetries. Held-out maps stay whole and as recorded."""
     if max_maps:
         ds = ds.subset(range(min(int(max_maps), ds.n_maps)))
     parts = ds.split(list(split), seed=int(split_seed))
     train = parts[0]
     if demos_per_map:
         train = limit_demos(train, int(demos_per_map), seed=int(split_seed))
+    if windows is not None:
+        train = demonstration_windows(train, int(windows))
     if augment != "none":
         if not isinstance(train, GridDataset):
             raise DatasetError(
@@ -125,6 +135,25 @@ def check_lattice_rules(ds: Dataset, wanted: dict[str, str | None]) -> None:
                 f"with {key}={have}.",
                 (key,),
             )
+
+
+def use_primitives(ds: Dataset, path: str | os.PathLike) -> Dataset:
+    """A pose-lattice dataset with the primitive file at ``path`` instead of its own
+    (:meth:`~deep_irl.data.PoseLatticeDataset.with_primitives`)."""
+    from deep_irl.data.pose_lattice import PoseLatticeDataset
+    from deep_irl.mdp.primitives import PrimitiveError, read_primitives
+
+    if not isinstance(ds, PoseLatticeDataset):
+        raise DatasetError(
+            f"{ds.source}: primitives={os.fspath(path)} applies to pose-lattice datasets (a car's paths), not to "
+            f"{type(ds).__name__}. Use primitives=null.",
+            ("primitives",),
+        )
+    try:
+        prims = read_primitives(path)
+    except PrimitiveError as e:
+        raise DatasetError(str(e), ("primitives",)) from None
+    return ds.with_primitives(prims)
 
 
 def select_densities(ds: Dataset, densities: list[float]) -> Dataset:

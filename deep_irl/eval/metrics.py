@@ -23,6 +23,7 @@ from deep_irl.planning import (
     policy_evaluation,
     value_iteration,
 )
+from deep_irl.planning.likelihood import finite_log_likelihood
 from deep_irl.planning.soft_vi import MDPLike
 
 
@@ -48,9 +49,19 @@ def demo_nll(
     horizon: int | None = None,
     gamma: float | None = None,
     reach_goal: bool = False,
+    **options,
 ) -> float:
-    """Mean negative log-likelihood per demonstration (exact; nats)."""
-    ll = demo_log_likelihood(mdp, reward, demos, horizon=horizon, gamma=gamma, reach_goal=reach_goal)
+    """Mean negative log-likelihood per demonstration (exact; nats). A finite horizon reads the
+    values its backward pass records (:func:`~deep_irl.planning.likelihood.finite_log_likelihood`:
+    memory within the planner's budget, ``options`` = method, compile, memory_gb); a discounted
+    plan is the stationary fixed point."""
+    if horizon is None:
+        ll = demo_log_likelihood(mdp, reward, demos, horizon=None, gamma=gamma)
+    else:
+        g = 1.0 if gamma is None else gamma
+        ll = finite_log_likelihood(
+            mdp, reward, demos, horizon=horizon, gamma=g, reach_goal=reach_goal, **options
+        )
     return float(-ll.mean())
 
 

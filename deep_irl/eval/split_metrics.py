@@ -77,7 +77,7 @@ def _likelihood_and_visits(model, problem: Problem, batch_size: int):
         except ValueError:
             continue  # maps without demonstrations
         reward = model(b.features)
-        nll = demo_nll(b.mdp, reward, b.demos, **b.planner_args(how=False))
+        nll = demo_nll(b.mdp, reward, b.demos, **b.planner_args())
         plan = soft_value_iteration(b.mdp, reward, **b.planner_args())
         D = expected_visitation(plan, b.starts)
         if b.cut_starts is not None:  # paths cut short: expected visits up to where each stops

@@ -99,17 +99,14 @@ def finite_log_likelihood(
     horizon: int,
     gamma: float = 1.0,
     reach_goal: bool = False,
-    method: str = "auto",
-    compile: bool = False,
-    memory_gb: float | None = None,
+    **options,
 ) -> torch.Tensor:
     """log p(demonstration) per demonstration (N,), float64, as
     :func:`~deep_irl.planning.demo_log_likelihood` computes it, from the values the backward pass
     records (no slice kept beyond the budget, no forward pass, no gradient): held-out NLL on maps
-    of any size."""
+    of any size. ``options``: the planner's (method, compile, memory_gb)."""
     reward = normalize_reward(mdp, reward)
     demos.check(mdp, horizon)
-    options = {"method": method, "compile": compile, "memory_gb": memory_gb}
     steps = _step_log_likelihoods(mdp, reward, demos, int(horizon), float(gamma), bool(reach_goal), options)
     n_idx, step_ll = steps[0], steps[1]
     out = torch.zeros(demos.states.shape[0], dtype=torch.float64, device=reward.device)

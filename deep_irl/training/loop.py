@@ -6,9 +6,11 @@ descends one of two objectives through it:
 * ``visitation``: :func:`deep_irl.planning.maxent_loss`, whose gradient with respect to the
   reward is exactly D - D_E (expected minus expert visitations; no graph through the planner);
 * ``likelihood``: the exact negative log-likelihood of the demonstrated actions (needed when
-  sampled visitations are no policy's, e.g. with slip): by autograd through log-space soft value
-  iteration with a finite horizon; with ``horizon=None`` (discounted, stationary policy) by the
-  implicit gradient of :mod:`deep_irl.planning.stationary` (two visitation passes, no graph).
+  sampled visitations are no policy's, e.g. with slip), its gradient without a graph through the
+  planner either: with a finite horizon one forward pass from signed start mass
+  (:mod:`deep_irl.planning.likelihood`; memory that of the visitation objective), with
+  ``horizon=None`` (discounted, stationary policy) the implicit gradient of
+  :mod:`deep_irl.planning.stationary` (two visitation passes).
 
 The caller supplies what lies above training in the data flow as callables: ``validate`` (held-out
 metrics, from :mod:`deep_irl.eval`) and ``checkpoint`` (where and how to save). The loop is what
@@ -18,6 +20,12 @@ Finite or stop: every step checks the loss and the gradient norm before the upda
 weights after it; on NaN/inf it raises :class:`TrainingDiverged` (naming the step, the loss and
 the learning rate) without updating or checkpointing, so the last checkpoint on disk stays the
 last finite one.
+
+Diverging without NaN (the loss climbing to 1e7 on finite weights) is judged at the validations:
+a validation NLL is *above* when it is NaN/inf or more than ``diverge_factor`` times the lower of
+the best validation NLL so far and the untrained model's (``untrained_nll``); an above validation
+never becomes the best, and ``diverge_patience`` of them in a row raise :class:`TrainingDiverged`
+before that step's checkpoint, so the best checkpoint is the best model of the run.
 """
 
 from __future__ import annotations
@@ -32,8 +40,9 @@ import numpy as np
 import torch
 
 from deep_irl.data import Problem
-from deep_irl.planning import demo_log_likelihood, expected_visitation, maxent_loss, soft_value_iteration
+from deep_irl.planning import expected_visitation, maxent_loss, soft_value_iteration
 from deep_irl.planning.checks import RewardError
+from deep_irl.planning.likelihood import finite_nll
 from deep_irl.planning.stationary import stationary_nll
 from deep_irl.training import distributed
 from deep_irl.training.tb import Logger
@@ -64,12 +73,28 @@ class FitSettings:
     lr_min_factor: float = 0.1
     warmup_steps: int = 0  # linear warm-up from lr / warmup_steps
     early_stop_patience: int = 0  # stop after this many validations without a better val NLL (0: never)
+    # likelihood objective: also compute each batch's expected visitations (the train/visitation_l1
+    # figure; one more forward pass per step, off for large maps)
+    track_visitation: bool = True
+    diverge_factor: float = 2.0  # a validation NLL above factor x min(best, untrained model's) is "above"
+    diverge_patience: int = 2  # this many above validations in a row: the run diverged (0: never)
 
     def __post_init__(self) -> None:
         if self.objective not in OBJECTIVES:
             raise ValueError(f"objective must be one of {OBJECTIVES}, got {self.objective!r}")
         if self.lr_schedule not in SCHEDULES:
             raise ValueError(f"lr_schedule must be one of {SCHEDULES}, got {self.lr_schedule!r}")
+        if not self.diverge_factor > 1.0:
+            raise ValueError(f"diverge_factor must be > 1, got {self.diverge_factor!r}")
+        if self.diverge_patience < 0:
+            raise ValueError(f"diverge_patience must be >= 0, got {self.diverge_patience!r}")
+
+    def above(self, nll: float, reference: float) -> bool:
+        """The divergence rule's test of one validation NLL against its reference (the lower of
+        the best validation NLL so far and the untrained model's)."""
+        if not self.diverge_patience:
+            return False
+        return not math.isfinite(nll) or nll > self.diverge_factor * reference
 
     def lr_factor(self, step: int) -> float:
         """The schedule's factor for the update of step ``step + 1`` (a pure function of the step,
@@ -88,15 +113,42 @@ def validations_since(history: list, step: int | None) -> int:
     return sum(1 for row in history if "val/nll" in row and (step is None or row["step"] > step))
 
 
+def validations_above(history: list, settings: FitSettings, reference: float) -> list[int]:
+    """The steps of the validations at the end of ``history`` that are all above (the divergence
+    rule; an above validation never becomes the best, so their reference is today's)."""
+    steps: list[int] = []
+    for row in reversed(history):
+        if "val/nll" not in row:
+            continue
+        if not settings.above(float(row["val/nll"]), reference):
+            break
+        steps.insert(0, int(row["step"]))
+    return steps
+
+
 class TrainingDiverged(RuntimeError):
-    """The loss, the gradient or the weights became NaN/inf; the message names step, loss and lr.
-    ``settings``: the fit settings its fix names (the learning rate and the gradient clip)."""
+    """The loss, the gradient or the weights became NaN/inf, or the validation NLL stayed far above
+    its best (the divergence rule); the message names step, loss and lr. ``settings``: the fit
+    settings its fix names (the learning rate and the gradient clip; the rule's own for the rule)."""
 
-    settings = ("lr", "grad_clip")
+    settings: tuple[str, ...] = ("lr", "grad_clip")
 
-    def __init__(self, message: str, step: int, loss: float, grad_norm: float, lr: float) -> None:
+    def __init__(
+        self,
+        message: str,
+        step: int,
+        loss: float,
+        grad_norm: float,
+        lr: float,
+        settings: tuple[str, ...] | None = None,
+        diverged_from: int | None = None,
+    ) -> None:
         super().__init__(message)
         self.step, self.loss, self.grad_norm, self.lr = step, loss, grad_norm, lr
+        if settings is not None:
+            self.settings = tuple(settings)
+        #: the first step whose model is judged diverged (a checkpoint of an earlier step is not)
+        self.diverged_from = step if diverged_from is None else diverged_from
 
 
 def _learning_rate(optimizer: torch.optim.Optimizer) -> float:
@@ -180,13 +232,13 @@ def objective_step(
         with torch.no_grad():
             visits = expected_visitation(plan, batch.starts).to(reward.dtype)
         details = {"plan": plan, "visitation": visits}
-    else:  # the exact demonstration likelihood, by autograd through log-space soft VI
-        plan = soft_value_iteration(batch.mdp, reward, method="log", **batch.planner_args(how=False))
-        ll = demo_log_likelihood(batch.mdp, reward, batch.demos, plan=plan, **batch.planner_args(how=False))
-        w = batch.demos.weights(batch.size).to(ll.dtype)  # mean over each map's demonstrations
-        loss = -(ll * w).sum() / batch.size
-        with torch.no_grad():
-            details = {"plan": plan, "visitation": expected_visitation(plan, batch.starts)}
+    else:  # finite horizon: the exact likelihood, its gradient from one forward pass (no graph)
+        w = batch.demos.weights(batch.size).to(reward.dtype) / batch.size  # mean over each map's demos
+        loss, plan = finite_nll(batch.mdp, reward, batch.demos, w, return_plan=True, **batch.planner_args())
+        details = {"plan": plan, "visitation": None}
+        if settings.track_visitation:
+            with torch.no_grad():
+                details["visitation"] = expected_visitation(plan, batch.starts).to(reward.dtype)
     objective = loss
     if settings.reward_l2:
         # MaxEnt IRL's loss is unbounded below when sampled expert visitations are not any
@@ -216,6 +268,7 @@ def fit_maxent(
     checkpoint: Checkpoint | None = None,
     on_best: OnBest | None = None,
     best: tuple[int | None, float] = (None, math.inf),
+    untrained_nll: float = math.inf,
     job: distributed.Dist | None = None,
 ) -> int:
     """Deep MaxEnt IRL steps from ``step`` until ``settings.steps``; returns the last step.
@@ -228,6 +281,8 @@ def fit_maxent(
     ``settings.early_stop_patience`` the loop ends early (a last checkpoint is written) once that
     many validations in a row bring no better validation NLL. ``best`` is the (step, validation
     NLL) of the best model so far (a resumed run passes its own); ``on_best`` hears of each better one.
+    ``untrained_nll``: the untrained model's validation NLL, the divergence rule's other reference
+    (module docstring; ``settings.diverge_factor`` and ``diverge_patience``).
     """
     job = job or distributed.Dist()
     logger = logger or Logger(None)
@@ -238,6 +293,7 @@ def fit_maxent(
     t_last, s_last = time.perf_counter(), step
     best_step, best_nll = best
     since_best = validations_since(history, best_step)
+    above = validations_above(history, settings, min(best_nll, untrained_nll))
     if settings.early_stop_patience and job.enabled:
         raise ValueError(
             "early stopping runs in one process (only rank 0 validates); set early_stop_patience=0"
@@ -272,7 +328,8 @@ def fit_maxent(
         check_finite_weights(step, net, loss_value, optimizer)
         dt = time.perf_counter() - t0
         with torch.no_grad():
-            l1 = float((details["visitation"] - batch.expert).abs().flatten(1).sum(1).mean())
+            visits = details["visitation"]
+            l1 = math.nan if visits is None else float((visits - batch.expert).abs().flatten(1).sum(1).mean())
         row = {"step": step, "loss": loss_value, "visitation_l1": l1, "grad_norm": grad_norm}
         history.append(row)
         logger.scalars(
@@ -295,12 +352,17 @@ def fit_maxent(
             logger.scalars({f"val/{k}": v for k, v in res.items() if isinstance(v, float)}, step)
             row.update({f"val/{k}": v for k, v in res.items()})
             nll = float(res.get("nll", math.nan))
-            if math.isfinite(nll) and nll < best_nll:
-                best_nll, since_best = nll, 0
+            reference = min(best_nll, untrained_nll)
+            if settings.above(nll, reference):
+                above.append(step)
+                since_best += 1
+                _diverging(step, nll, reference, best_step, best_nll, above, settings, optimizer)
+            elif math.isfinite(nll) and nll < best_nll:
+                best_step, best_nll, since_best, above = step, nll, 0, []
                 if on_best is not None:
                     on_best(step, nll)
             else:
-                since_best += 1
+                since_best, above = since_best + 1, []
                 if not math.isfinite(nll):
                     log.warning("step %d: validation NLL is %s; the best model so far is kept", step, nll)
             if settings.early_stop_patience and since_best >= settings.early_stop_patience and not last:
@@ -347,6 +409,44 @@ def fit_maxent(
         if stop:
             break
     return step
+
+
+def _diverging(
+    step: int,
+    nll: float,
+    reference: float,
+    best_step: int | None,
+    best_nll: float,
+    above: list[int],
+    settings: FitSettings,
+    optimizer,
+) -> None:
+    """Warn of an above validation; raise :class:`TrainingDiverged` at the ``diverge_patience``-th
+    in a row (before this step's checkpoint: the best checkpoint stays the best model)."""
+    of = (
+        f"the best validation NLL (step {best_step})"
+        if best_step is not None and reference == best_nll
+        else "the untrained model's validation NLL"
+    )
+    what = f"val/nll {nll:.6g} is above {settings.diverge_factor:g} x {reference:.6g}, {of}"
+    if len(above) < settings.diverge_patience:
+        log.warning(
+            "step %d: %s (%d of %d in a row stop the run)", step, what, len(above), settings.diverge_patience
+        )
+        return
+    lr = _learning_rate(optimizer)
+    raise TrainingDiverged(
+        f"training diverged at step {step}: {what}, at {len(above)} validations in a row (steps "
+        f"{', '.join(map(str, above))}; the rule: diverge_factor={settings.diverge_factor:g}, "
+        f"diverge_patience={settings.diverge_patience}); learning rate {lr:.6g}; stopped before this "
+        "step's checkpoint. Lower the learning rate or clip the gradient norm (grad_clip).",
+        step,
+        nll,
+        math.nan,
+        lr,
+        ("lr", "grad_clip", "diverge_factor", "diverge_patience"),
+        above[0],
+    )
 
 
 @torch.no_grad()

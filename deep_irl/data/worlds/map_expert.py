@@ -16,9 +16,10 @@ The expert (:func:`expert_cost`) keeps its distance from obstacles and prefers w
 
 per cell entered, and drives the least-cost 8-connected path (no corner cutting) between a start
 and a goal ``min_m`` .. ``max_m`` metres apart (straight-line). :func:`map_expert_dataset` builds a
-:class:`~deep_irl.data.GridDataset` of the same map three times (train, validation, test), each
-with its own paths and no goal (the likelihood objective needs none), the true reward -cost in
-``true_reward``.
+:class:`~deep_irl.data.GridDataset` with the true reward -cost in ``true_reward``: the whole map
+three times (train, validation, test), each with its own paths and no goal; or, with ``margin``,
+one window per path (:mod:`deep_irl.data.windows`) whose goal is the path's last cell, the
+windows of each part in one ``map_group`` (so ``data.split`` keeps the parts apart).
 """
 
 from __future__ import annotations
@@ -105,9 +106,11 @@ def map_expert_dataset(
     min_m: float = 3.0,
     max_m: float = 10.0,
     max_states: int | None = None,
+    margin: int | None = None,
 ) -> GridDataset:
-    """The map three times (train / validation / test with ``data.split=[0.34, 0.33, 0.33]``),
-    each with its own expert paths, no goals, and the true reward -cost (module docstring)."""
+    """Expert paths on the map in three parts (train / validation / test with
+    ``data.split=[0.34, 0.33, 0.33]``; module docstring): the whole map per part without goals, or
+    with ``margin`` a window per path with its goal."""
     feats, passable = map_feature_stack(ros_map, expert)
     cost = expert_cost(feats, expert)
     rng = np.random.default_rng(seed)
@@ -130,6 +133,9 @@ def map_expert_dataset(
         "max_states": max_states,
         "gamma": 1.0,
     }
+    if margin is not None:
+        meta["windows_margin"] = int(margin)
+        return _windows(feats, passable, reward, trajs, traj_map, ros_map, int(margin), meta)
     return GridDataset(
         features=[feats] * n_maps,
         passable=[passable] * n_maps,
@@ -143,3 +149,31 @@ def map_expert_dataset(
         meta=meta,
         source=f"{ros_map.yaml_path} (expert paths)",
     )
+
+
+def _windows(feats, passable, reward, trajs, part, ros_map: RosMap, margin: int, meta: dict) -> GridDataset:
+    """One window per path, its goal the path's last cell, map_group = its part."""
+    from deep_irl.data.windows import demonstration_windows
+
+    goals = []
+    for p in trajs:
+        g = np.zeros_like(passable)
+        g[p[-1, 0], p[-1, 1]] = True
+        goals.append(g)
+    n = len(trajs)
+    whole = GridDataset(  # one entry per path sharing the arrays (never saved whole)
+        features=[feats] * n,
+        passable=[passable] * n,
+        feature_names=list(FEATURE_NAMES),
+        trajectories=trajs,
+        traj_map=np.arange(n),
+        goals=goals,
+        true_reward=[reward] * n,
+        cell_size=np.full(n, ros_map.resolution),
+        origin=np.tile(ros_map.origin_xy, (n, 1)),
+        feature_units=list(FEATURE_UNITS),
+        map_group=np.asarray(part),
+        meta=meta,
+        source=f"{ros_map.yaml_path} (expert paths)",
+    )
+    return demonstration_windows(whole, margin)

@@ -199,10 +199,12 @@ def sample_tasks(
     paths_per_goal: tuple[int, int],
     min_separation: float,
     rng: np.random.Generator,
+    max_separation: float | None = None,
 ) -> list[tuple[tuple[int, int], np.ndarray]]:
     """``n_goals`` distinct goals, each with U{paths_per_goal} distinct starts at least
-    ``min_separation`` cells away: a list of (goal (row, col), starts (k, 2)). Goals and starts lie on
-    passable non-water cells (all of them reachable, see :func:`generate_terrain`)."""
+    ``min_separation`` (and at most ``max_separation``, when given) cells away: a list of
+    (goal (row, col), starts (k, 2)). Goals and starts lie on passable non-water cells (all of
+    them reachable, see :func:`generate_terrain`)."""
     ok = (terrain != BUILDING) & (terrain != WATER)
     cells = np.argwhere(ok)
     lo, hi = paths_per_goal
@@ -211,7 +213,10 @@ def sample_tasks(
         if len(tasks) == n_goals:
             break
         goal = cells[g]
-        far = cells[np.hypot(*(cells - goal).T) >= min_separation]
+        dist = np.hypot(*(cells - goal).T)
+        far = cells[
+            (dist >= min_separation) & (dist <= (np.inf if max_separation is None else max_separation))
+        ]
         k = int(rng.integers(lo, hi + 1))
         if len(far) < k:
             continue
@@ -274,8 +279,11 @@ def make_navigation(
     min_separation_m: float = 6.0,
     clip_m: float = 10.0,
     cost: NavigationCost = NavigationCost(),
+    max_separation_m: float | None = None,
 ) -> GridDataset:
-    """``n_terrains * goals_per_terrain`` (terrain, goal) maps with least-cost expert paths.
+    """``n_terrains * goals_per_terrain`` (terrain, goal) maps with least-cost expert paths
+    (starts at least ``min_separation_m`` and, when given, at most ``max_separation_m`` from the
+    goal: local demonstrations on large maps).
 
     ``map_group`` holds each map's terrain index: maps sharing a terrain differ only in their goal,
     so ``GridDataset.split`` keeps a terrain on one side.
@@ -290,7 +298,12 @@ def make_navigation(
         c = navigation_cost(feat, cost)
         reward = navigation_reward(feat, pas, cost)
         for goal, starts in sample_tasks(
-            terrain, goals_per_terrain, paths_per_goal, min_separation_m / cell_size, rng
+            terrain,
+            goals_per_terrain,
+            paths_per_goal,
+            min_separation_m / cell_size,
+            rng,
+            None if max_separation_m is None else max_separation_m / cell_size,
         ):
             m = len(features)
             g = np.zeros_like(pas)
@@ -313,6 +326,8 @@ def make_navigation(
         **{k: v for k, v in locals().items() if k in TERRAIN_PARAMETERS},
     )
     meta["terrain_names"] = list(TERRAIN_NAMES)
+    if max_separation_m is not None:
+        meta["parameters"]["max_separation_m"] = max_separation_m
     return GridDataset(
         **terrain_fields(features, passable, traj_map, terrain_of_map, cell_size, meta),
         trajectories=trajs,
