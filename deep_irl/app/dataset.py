@@ -78,14 +78,14 @@ def run_dataset(cfg: DictConfig) -> dict:
         "extra_layers": {k: str(resolve_path(v)) for k, v in dict(cfg.extra_layers or {}).items()},
         "occupancy_channel": bool(cfg.occupancy_channel),
     }
-    common = {
-        "invalid": str(cfg.invalid),
-        "topic": cfg.get("topic"),
-        "transform": [float(v) for v in cfg.transform],
-        "columns": None if cfg.get("columns") is None else [str(c) for c in cfg.columns],
-        "progress": _progress(),
+    reading = recordings.Reading(
+        invalid=str(cfg.invalid),
+        topic=cfg.get("topic"),
+        transform=tuple(float(v) for v in cfg.transform),
+        columns=None if cfg.get("columns") is None else tuple(str(c) for c in cfg.columns),
         **features,
-    }
+    )
+    common = {"progress": _progress()}
     H, W = ros_map.shape
     print(f"map {display_path(ros_map.yaml_path)}: {H} x {W} cells at {ros_map.resolution:g} m")
     goal = None if cfg.goal in (None, "none") else str(cfg.goal)
@@ -101,7 +101,7 @@ def run_dataset(cfg: DictConfig) -> dict:
             f"headings, turning radius {prims.turning_radius:g} m)"
         )
         build = recordings.lattice_dataset(
-            ros_map, entries, prims, tolerance_m=cfg.get("tolerance_m"), **common
+            ros_map, entries, prims, reading, tolerance_m=cfg.get("tolerance_m"), **common
         )
         unit = "poses"
     else:
@@ -110,7 +110,7 @@ def run_dataset(cfg: DictConfig) -> dict:
                 "deep-irl-data: tolerance_m applies to pose-lattice datasets (with primitives=)"
             )
         build = recordings.grid_dataset(
-            ros_map, entries, goal=goal, connectivity=int(cfg.connectivity), **common
+            ros_map, entries, reading, goal=goal, connectivity=int(cfg.connectivity), **common
         )
         unit = "cells"
     for o in build.outcomes:

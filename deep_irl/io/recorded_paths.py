@@ -353,14 +353,7 @@ def assemble_grid_dataset(
                     )
             goals = [g]
     meta = {
-        "source": "ros_map",
-        "map_yaml": ros_map.yaml_path,
-        "map_image": ros_map.image_path,
-        "mode": ros_map.mode,
-        "negate": ros_map.negate,
-        "occupied_thresh": ros_map.occupied_thresh,
-        "free_thresh": ros_map.free_thresh,
-        "origin_yaw": ros_map.origin[2],
+        **ros_map.provenance(),
         **settings,
         "paths": list(sources),
         "goal": goal,

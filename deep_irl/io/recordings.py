@@ -186,14 +186,36 @@ def _csv_yaw(path: Path, columns: Sequence[str] | None) -> np.ndarray | None:
     return np.array([float(r[col]) for r in rows], dtype=np.float64)
 
 
-def _settings(unknown_passable, lethal_threshold, distance_clip, extra_layers, occupancy_channel) -> dict:
-    return {
-        "unknown_passable": bool(unknown_passable),
-        "lethal_threshold": int(lethal_threshold),
-        "distance_clip": None if distance_clip is None else float(distance_clip),
-        "extra_layers": {k: os.fspath(v) for k, v in (extra_layers or {}).items()},
-        "occupancy_channel": bool(occupancy_channel),
-    }
+@dataclass(frozen=True)
+class Reading:
+    """How recordings are read and the map's features computed (``deep-irl-data``'s settings):
+    ``invalid`` (error | drop), the bag ``topic``, the fixed ``transform`` (x, y, yaw of the
+    recording frame in the map frame), the CSV ``columns``, and the feature extraction of
+    :func:`~deep_irl.io.map_features.map_features`."""
+
+    invalid: str = "error"
+    topic: str | None = None
+    transform: Sequence[float] = (0.0, 0.0, 0.0)
+    columns: Sequence[str] | None = None
+    unknown_passable: bool = False
+    lethal_threshold: int = OCCUPIED
+    distance_clip: float | None = None
+    extra_layers: Mapping[str, str | os.PathLike] | None = None
+    occupancy_channel: bool = False
+
+    def features(self) -> dict:
+        """The map_features arguments (as the dataset's meta records them)."""
+        return {
+            "unknown_passable": bool(self.unknown_passable),
+            "lethal_threshold": int(self.lethal_threshold),
+            "distance_clip": None if self.distance_clip is None else float(self.distance_clip),
+            "extra_layers": {k: os.fspath(v) for k, v in (self.extra_layers or {}).items()},
+            "occupancy_channel": bool(self.occupancy_channel),
+        }
+
+    def read(self, path, progress: Callable[[str, int, int], None] | None = None):
+        """One recording in the map frame."""
+        return read_recording(path, self.topic, self.transform, self.columns, _bag_progress(progress, path))
 
 
 def _check_invalid(invalid: str) -> None:
@@ -204,38 +226,30 @@ def _check_invalid(invalid: str) -> None:
 def grid_dataset(
     ros_map: RosMap | str | os.PathLike,
     recordings: Sequence[str | os.PathLike],
+    reading: Reading = Reading(),
     *,
     goal: str | None = "last",
-    invalid: str = "error",
     connectivity: int = 8,
-    topic: str | None = None,
-    transform: Sequence[float] = (0.0, 0.0, 0.0),
-    columns: Sequence[str] | None = None,
-    unknown_passable: bool = False,
-    lethal_threshold: int = OCCUPIED,
-    distance_clip: float | None = None,
-    extra_layers: Mapping[str, str | os.PathLike] | None = None,
-    occupancy_channel: bool = False,
     progress: Callable[[str, int, int], None] | None = None,
 ) -> Build:
     """A :class:`GridDataset` of the recordings on ``ros_map`` (module docstring). ``progress(source,
     done, total)`` reports a bag's messages as they are read."""
-    _check_invalid(invalid)
+    _check_invalid(reading.invalid)
     if not isinstance(ros_map, RosMap):
         ros_map = load_ros_map(ros_map)
-    settings = _settings(unknown_passable, lethal_threshold, distance_clip, extra_layers, occupancy_channel)
+    settings = reading.features()
     maps = map_features(ros_map, **settings)
     passable = maps[1]
     trajs, sources, outcomes = [], [], []
     for path in find_recordings(recordings):
         try:
-            rec = read_recording(path, topic, transform, columns, _bag_progress(progress, path))
+            rec = reading.read(path, progress)
             cells = snap_path(ros_map, rec.as_path(), passable)
             cells = densify_cells(
                 cells, passable, connectivity, where=rec.source, lines=rec.items, unit=rec.unit
             )
         except (RosMapError, BagError) as e:
-            if invalid == "error":
+            if reading.invalid == "error":
                 raise
             outcomes.append(Outcome(str(path), "dropped", 0, reason=str(e)))
             continue
@@ -266,7 +280,7 @@ def grid_dataset(
         raise RosMapError(
             f"{ros_map.yaml_path}: none of the recordings could be used ({_reasons(outcomes)})."
         )
-    meta = {"recordings": _outcome_meta(outcomes), "transform": [float(v) for v in transform]}
+    meta = {"recordings": _outcome_meta(outcomes), "transform": [float(v) for v in reading.transform]}
     ds = assemble_grid_dataset(ros_map, maps, settings, trajs, sources, goal, connectivity, meta)
     return Build(ds, outcomes)
 
@@ -275,23 +289,15 @@ def lattice_dataset(
     ros_map: RosMap | str | os.PathLike,
     recordings: Sequence[str | os.PathLike],
     primitives: PrimitiveSet,
+    reading: Reading = Reading(),
     *,
-    invalid: str = "error",
     tolerance_m: float | None = None,
-    topic: str | None = None,
-    transform: Sequence[float] = (0.0, 0.0, 0.0),
-    columns: Sequence[str] | None = None,
-    unknown_passable: bool = False,
-    lethal_threshold: int = OCCUPIED,
-    distance_clip: float | None = None,
-    extra_layers: Mapping[str, str | os.PathLike] | None = None,
-    occupancy_channel: bool = False,
     progress: Callable[[str, int, int], None] | None = None,
 ) -> Build:
     """A :class:`PoseLatticeDataset` of the recordings on ``ros_map`` driven with ``primitives``
     (module docstring): each recording's last cell is its goal cell (any heading), one map entry
     per recording."""
-    _check_invalid(invalid)
+    _check_invalid(reading.invalid)
     if not isinstance(ros_map, RosMap):
         ros_map = load_ros_map(ros_map)
     res = primitives.grid_resolution
@@ -301,18 +307,18 @@ def lattice_dataset(
             f"{res:g} m cells. Use primitives made for the map's resolution (deep-irl-primitives "
             f"grid_resolution={ros_map.resolution:g}, or Nav2's generator)."
         )
-    settings = _settings(unknown_passable, lethal_threshold, distance_clip, extra_layers, occupancy_channel)
+    settings = reading.features()
     features, passable, names, units = map_features(ros_map, **settings)
     H, W = passable.shape
     paths, outcomes = [], []
     for path in find_recordings(recordings):
         try:
-            rec = read_recording(path, topic, transform, columns, _bag_progress(progress, path))
+            rec = reading.read(path, progress)
             snapped = snap_to_lattice(
                 rec.as_poses(res), passable, primitives, tuple(ros_map.origin_xy), tolerance_m
             )
         except (RosMapError, BagError) as e:
-            if invalid == "error":
+            if reading.invalid == "error":
                 raise
             outcomes.append(Outcome(str(path), "dropped", 0, reason=str(e)))
             continue
@@ -349,19 +355,12 @@ def lattice_dataset(
         goals.append(g)
     n = len(paths)
     meta = {
-        "source": "ros_map",
-        "map_yaml": ros_map.yaml_path,
-        "map_image": ros_map.image_path,
-        "mode": ros_map.mode,
-        "negate": ros_map.negate,
-        "occupied_thresh": ros_map.occupied_thresh,
-        "free_thresh": ros_map.free_thresh,
-        "origin_yaw": ros_map.origin[2],
+        **ros_map.provenance(),
         **settings,
         "primitives": primitives.source,
         "primitives_sha256": primitives.sha256,
         "tolerance_m": 2.0 * res if tolerance_m is None else float(tolerance_m),
-        "transform": [float(v) for v in transform],
+        "transform": [float(v) for v in reading.transform],
         "paths": [o.source for o in outcomes if o.status != "dropped"],
         "recordings": _outcome_meta(outcomes),
         "goal": "last",

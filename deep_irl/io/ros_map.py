@@ -109,6 +109,19 @@ class RosMap:
             ok |= occ == UNKNOWN
         return ok
 
+    def provenance(self) -> dict:
+        """What a dataset built on this map records of it (``meta``)."""
+        return {
+            "source": "ros_map",
+            "map_yaml": self.yaml_path,
+            "map_image": self.image_path,
+            "mode": self.mode,
+            "negate": self.negate,
+            "occupied_thresh": self.occupied_thresh,
+            "free_thresh": self.free_thresh,
+            "origin_yaw": self.origin[2],
+        }
+
 
 def load_ros_map(yaml_path: str | os.PathLike, max_pixels: int | None = None) -> RosMap:
     """Read a map_server YAML and its image into a :class:`RosMap` (Nav2 ``map_io`` semantics).
