@@ -218,6 +218,13 @@ class Reading:
         return read_recording(path, self.topic, self.transform, self.columns, _bag_progress(progress, path))
 
 
+def _starts_at_goal(rec) -> Outcome:
+    """The outcome of a recording that starts in its own goal cell: nothing to learn from."""
+    return Outcome(
+        rec.source, "dropped", len(rec.xy), reason="it starts in its own goal cell (its last cell)"
+    )
+
+
 def _check_invalid(invalid: str) -> None:
     if invalid not in INVALID_RULES:
         raise ValueError(f"invalid must be one of {INVALID_RULES}, got {invalid!r}")
@@ -257,14 +264,7 @@ def grid_dataset(
         if goal is not None:
             k = goal_revisit(cells)
             if k == 0:
-                outcomes.append(
-                    Outcome(
-                        rec.source,
-                        "dropped",
-                        len(rec.xy),
-                        reason="it starts in its own goal cell (its last cell)",
-                    )
-                )
+                outcomes.append(_starts_at_goal(rec))
                 continue
             if k is not None:
                 outcome.status, outcome.steps = "truncated", k + 1
@@ -327,14 +327,7 @@ def lattice_dataset(
         goal = (int(steps[-1, 1]), int(steps[-1, 2]))
         at_goal = [k for k in range(len(steps) - 1) if (int(steps[k, 1]), int(steps[k, 2])) == goal]
         if at_goal and at_goal[0] == 0:
-            outcomes.append(
-                Outcome(
-                    rec.source,
-                    "dropped",
-                    len(rec.xy),
-                    reason="it starts in its own goal cell (its last cell)",
-                )
-            )
+            outcomes.append(_starts_at_goal(rec))
             continue
         if at_goal:
             k = at_goal[0]
