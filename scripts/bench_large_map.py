@@ -5,6 +5,9 @@ windows around the demonstrations.
 
     python scripts/bench_large_map.py --map ../shared/nav2/maps/warehouse.yaml --json docs/results/bench_large_map.json
     python scripts/bench_large_map.py --quick      # T = 256, the warehouse only (minutes)
+    git worktree add /tmp/before <commit>          # then, the compiled step against the eager code of <commit>:
+    python scripts/bench_large_map.py --maps warehouse --horizon 1024 --objectives visitation --modes budget \
+        --compile false true --baseline-src /tmp/before --json docs/results/bench_warehouse_compile.json
 
 Every case runs in a fresh subprocess (peak resident memory above the process's baseline, glibc's
 mmap threshold fixed so that freed tensors leave the resident set), one thread by default. The
@@ -19,6 +22,9 @@ Objectives: ``visitation`` (maxent_loss: log Z and its gradient D - D_E) and ``l
 forward pass). Modes: ``stored`` (memory_gb=null: every slice kept, the planner of before the
 budget), ``budget`` (the planner's default memory budget, or --memory-gb) and ``windows`` (each
 demonstration's bounding box grown by --margin cells, a batch of mixed sizes, the budget).
+``--compile``: the planner's compile settings to run each case with (false, true, auto);
+``--baseline-src DIR``: one more eager case per (map, objective, mode) run on the deep_irl package
+found in DIR (e.g. a worktree of an earlier commit), in the same run.
 """
 
 from __future__ import annotations
@@ -101,22 +107,37 @@ def run_case(case: dict) -> dict:
     demos = Trajectories.from_lists([(c[:, 0] * W + c[:, 1]).tolist() for c in cells], batch)
     mdp = GridMDP(mask, 8)
     budget = None if case["mode"] == "stored" else case["memory_gb"]
+    warmup = 0.0
+    if case["compile"] is not False:
+        # The compiler's warm-up, timed apart: both objectives on a 64 x 64 map at T = 64 compile
+        # every kernel (a shorter horizon leaves the blocks' kernels out); no map size recompiles.
+        t0 = time.perf_counter()
+        small = GridMDP(torch.ones(1, 64, 64, dtype=torch.bool), 8)
+        rs = -torch.ones(1, 64, 64, requires_grad=True)
+        walk = Trajectories.from_lists([[0, 1, 2, 3, 67, 131]], [0])
+        e = walk.visitation(small)
+        maxent_loss(small, rs, e, walk.starts(small, 64), horizon=64, compile=True).backward()
+        finite_nll(small, rs, walk, walk.weights(1), horizon=64, compile=True).backward()
+        warmup = time.perf_counter() - t0
     base = _rss_mb()
     _reset_peak()
     t0 = time.perf_counter()
     r = reward.clone().requires_grad_(True)
     if case["objective"] == "visitation":
         expert = demos.visitation(mdp)
-        loss = maxent_loss(mdp, r, expert, demos.starts(mdp, T), horizon=T, memory_gb=budget)
+        loss = maxent_loss(
+            mdp, r, expert, demos.starts(mdp, T), horizon=T, memory_gb=budget, compile=case["compile"]
+        )
     else:
         w = demos.weights(mdp.batch_size) / mdp.batch_size
-        loss = finite_nll(mdp, r, demos, w, horizon=T, memory_gb=budget)
+        loss = finite_nll(mdp, r, demos, w, horizon=T, memory_gb=budget, compile=case["compile"])
     loss.backward()
     seconds = time.perf_counter() - t0
     cells_planned = int(mask.numel())
     return {
         **case,
         "seconds": seconds,
+        "compile_warmup_s": warmup,
         "peak_gib": (_peak_mb() - base) / 1024.0,
         "cells": cells_planned,
         "map_cells": int(passable.size),
@@ -134,6 +155,8 @@ def bounds(cells: int, horizon: int, limits: dict) -> dict:
 
 def _worker(case: dict) -> dict:
     env = {**os.environ, "MALLOC_MMAP_THRESHOLD_": "65536", "OMP_NUM_THREADS": str(case["threads"])}
+    if case.get("src"):
+        env["PYTHONPATH"] = case["src"]
     res = subprocess.run(
         [sys.executable, os.path.abspath(__file__), "--worker", json.dumps(case)],
         capture_output=True,
@@ -162,6 +185,17 @@ def main(argv: list[str] | None = None) -> dict:
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--modes", nargs="*", default=["stored", "budget", "windows"])
     ap.add_argument("--maps", nargs="*", default=["warehouse", "generated"])
+    ap.add_argument("--objectives", nargs="*", default=["visitation", "likelihood"])
+    ap.add_argument(
+        "--compile",
+        nargs="*",
+        default=["false"],
+        choices=["false", "true", "auto"],
+        help="planner.compile values",
+    )
+    ap.add_argument(
+        "--baseline-src", default=None, help="also run each case eager on the deep_irl found here"
+    )
     ap.add_argument("--quick", action="store_true", help="T = 256, the warehouse only")
     ap.add_argument("--json", default=None)
     ap.add_argument("--worker", default=None, help=argparse.SUPPRESS)
@@ -183,48 +217,58 @@ def main(argv: list[str] | None = None) -> dict:
         f"copy {limits['bandwidth_Bps'] / 1e9:.1f} GB/s"
     )
     print(
-        f"{'map':10s} {'objective':10s} {'mode':8s} {'cells':>10s} {'time s':>8s} {'peak GiB':>9s} {'traffic':>8s} {'exp':>8s}"
+        f"{'map':10s} {'objective':10s} {'mode':8s} {'code':9s} {'cells':>10s} {'time s':>8s} {'peak GiB':>9s} "
+        f"{'traffic':>8s} {'exp':>8s}"
     )
-    for name in args.maps:
-        for objective in ("visitation", "likelihood"):
-            for mode in args.modes:
-                case = {
-                    "map": "generated" if name == "generated" else os.path.abspath(args.map),
-                    "name": name,
-                    "size": args.size,
-                    "horizon": args.horizon,
-                    "demos": args.demos,
-                    "margin": args.margin,
-                    "objective": objective,
-                    "mode": mode,
-                    "memory_gb": budget,
-                    "threads": args.threads,
-                }
-                row = _worker(case)
-                if "error" in row:
-                    print(f"{name:10s} {objective:10s} {mode:8s} failed: {row['error']}", flush=True)
-                    rows.append(row)
-                    continue
-                row.update(bounds(row["cells"], args.horizon, limits))
-                rows.append(row)
-                print(
-                    f"{name:10s} {objective:10s} {mode:8s} {row['cells']:10d} {row['seconds']:8.1f} "
-                    f"{row['peak_gib']:9.2f} {row['traffic_bound_s']:8.2f} {row['exp_bound_s']:8.2f}",
-                    flush=True,
-                )
-    ref = {
-        (r["name"]): r["seconds"]
-        for r in rows
-        if r.get("mode") == "stored" and r.get("objective") == "visitation" and "seconds" in r
-    }
+    settings = {"false": False, "true": True, "auto": "auto"}
+    codes = [(c, None) for c in args.compile] + (
+        [("baseline", args.baseline_src)] if args.baseline_src else []
+    )
+    for name, objective, mode, (code, src) in (
+        (n, o, m, c) for n in args.maps for o in args.objectives for m in args.modes for c in codes
+    ):
+        case = {
+            "map": "generated" if name == "generated" else os.path.abspath(args.map),
+            "name": name,
+            "size": args.size,
+            "horizon": args.horizon,
+            "demos": args.demos,
+            "margin": args.margin,
+            "objective": objective,
+            "mode": mode,
+            "memory_gb": budget,
+            "threads": args.threads,
+            "compile": settings.get(code, False),
+            "code": code if src is None else "baseline",
+            "src": None if src is None else os.path.abspath(src),
+        }
+        row = _worker(case)
+        if "error" in row:
+            print(
+                f"{name:10s} {objective:10s} {mode:8s} {case['code']:9s} failed: {row['error']}", flush=True
+            )
+            rows.append(row)
+            continue
+        row.update(bounds(row["cells"], args.horizon, limits))
+        rows.append(row)
+        print(
+            f"{name:10s} {objective:10s} {mode:8s} {case['code']:9s} {row['cells']:10d} {row['seconds']:8.1f} "
+            f"{row['peak_gib']:9.2f} {row['traffic_bound_s']:8.2f} {row['exp_bound_s']:8.2f}",
+            flush=True,
+        )
+    ref: dict = {}
+    for r in rows:  # each map's first row
+        if "seconds" in r:
+            ref.setdefault(r["name"], r["seconds"])
     for r in rows:
         if "seconds" in r and r["name"] in ref:
-            r["time_over_stored_visitation"] = r["seconds"] / ref[r["name"]]
-    print("\ntime / the stored visitation objective's (same map, same run):")
+            r["time_over_first_row"] = r["seconds"] / ref[r["name"]]
+    print("\ntime / the map's first row's (same run):")
     for r in rows:
-        if "time_over_stored_visitation" in r:
+        if "time_over_first_row" in r:
             print(
-                f"  {r['name']:10s} {r['objective']:10s} {r['mode']:8s} {r['time_over_stored_visitation']:.2f}x"
+                f"  {r['name']:10s} {r['objective']:10s} {r['mode']:8s} {r['code']:9s} "
+                f"{r['time_over_first_row']:.2f}x"
             )
     out = {"limits": limits, "rows": rows, "argv": sys.argv[1:]}
     if args.json:

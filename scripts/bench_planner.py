@@ -15,6 +15,8 @@ case is computed from them (see ``bound_seconds``) and the ratio measured / boun
     python scripts/bench_planner.py --quick         # N = 16, 32 only
     python scripts/bench_planner.py --json out.json
     python scripts/bench_planner.py --acceptance    # the acceptance checks only (printed first in every run)
+    python scripts/bench_planner.py --floor --threads 1 --json docs/results/bench_planner_floor.json
+                                                    # the planner against the fused-stencil floor
 
 Maps: reward -(0.1 + U[0, 1)) per cell, 8% of the cells covered by random rectangular
 obstacles; invalid moves keep the agent in place (``invalid="stay"``), which is what the dense
@@ -314,6 +316,138 @@ def acceptance_checks(limits: dict, reps: int, with_256: bool = True, threads: i
     return out
 
 
+def plain_stencil(zp, w, out, moves, Wp: int):
+    """A 9- (5-) point stencil with one weight per move (a (A,) tensor, no per-cell weights):
+    out = sum_a w_a z(s + m_a), one read of z and one write per cell, fused once compiled."""
+    from deep_irl.planning.grid_kernels import region, shifted
+
+    y = None
+    for i, (dr, dc) in enumerate(moves):
+        v = shifted(zp, Wp, dr, dc) * w[i]
+        y = v if y is None else y + v
+    region(out, Wp).copy_(y)
+
+
+def floor_case(case: dict) -> dict:
+    """One family at N, B, T = 2N in this process: the fused-stencil floors (9- and 5-point,
+    compiled, 2T steps: what T value steps + T visitation steps cannot go below; ``floor9`` /
+    ``floor5`` with per-cell weights per move as the partition form's steps read them, ``plain9``
+    / ``plain5`` with one weight per move, the least any stencil step does) and the planner
+    eager and compiled (values + visitations; forward + gradient compiled), median of ``reps``."""
+    from deep_irl.mdp import MOVES_4, MOVES_8, GridMDP
+    from deep_irl.planning import compiled as ck
+    from deep_irl.planning import expected_visitation, maxent_loss, soft_value_iteration
+    from deep_irl.planning.grid_kernels import stencil_floor
+    from deep_irl.testing.bench_maps import benchmark_maps
+
+    torch.set_num_threads(case["threads"])
+    n, batch, reps = case["n"], case["batch"], case["reps"]
+    T = 2 * n
+    passable, reward, start = benchmark_maps(case["family"], n, batch)
+    out = {**case, "horizon": T}
+
+    def median(fn) -> float:
+        ts = []
+        for _ in range(reps):
+            t0 = time.perf_counter()
+            fn()
+            ts.append(time.perf_counter() - t0)
+        return float(np.median(ts))
+
+    Wp = n + 2
+    P = (n + 2) * Wp
+    kinds = (("floor9", MOVES_8, True), ("floor5", MOVES_4, True), ("plain9", MOVES_8, False))
+    for name, moves, per_cell in kinds + (("plain5", MOVES_4, False),):
+        E = torch.rand(len(moves), batch, P) if per_cell else torch.rand(len(moves)) / len(moves)
+        a, b = (
+            ck.offset_empty((batch, P), torch.float32, "cpu", zero=True),
+            ck.offset_empty((batch, P), torch.float32, "cpu", zero=True),
+        )
+        a.uniform_()
+        step = ck.compiled(stencil_floor if per_cell else plain_stencil, ("floor", moves))
+
+        def run(step=step, E=E, a=a, b=b, moves=moves):
+            x, y = a, b
+            for _ in range(2 * T):
+                step(x, E, y, moves, Wp)
+                x, y = y, x
+
+        t0 = time.perf_counter()
+        run()
+        out[f"{name}_warmup_s"] = time.perf_counter() - t0
+        out[f"{name}_s"] = median(run)
+    mdp = GridMDP(passable, 8, invalid="stay")
+    expert = start * float(T)
+
+    def forward(compile_):
+        with torch.no_grad():
+            plan = soft_value_iteration(mdp, reward, horizon=T, compile=compile_)
+            return expected_visitation(plan, start)
+
+    def forward_grad(compile_):
+        r = reward.clone().requires_grad_(True)
+        maxent_loss(mdp, r, expert, start, horizon=T, compile=compile_).backward()
+
+    forward(False)
+    out["eager_s"] = median(lambda: forward(False))
+    t0 = time.perf_counter()
+    forward(True)
+    forward_grad(True)
+    out["compile_warmup_s"] = time.perf_counter() - t0
+    out["compiled_s"] = median(lambda: forward(True))
+    out["compiled_grad_s"] = median(lambda: forward_grad(True))
+    d_eager, d_comp = forward(False), forward(True)
+    with torch.no_grad():  # the float64 plan: how far each float32 result is from exact
+        d64 = expected_visitation(soft_value_iteration(mdp, reward.double(), horizon=T), start.double())
+
+    def rel(a, b) -> float:
+        return float((a.double() - b.double()).abs().max() / b.double().abs().max())
+
+    out["rel_diff_compiled_vs_eager"] = rel(d_comp, d_eager)
+    out["rel_err_eager_vs_float64"] = rel(d_eager, d64)
+    out["rel_err_compiled_vs_float64"] = rel(d_comp, d64)
+    return out
+
+
+def floor_checks(limits: dict, reps: int, threads: int) -> dict:
+    """Issue 28's figures: at N=128 B=16 T=256, per family, the planner as a ratio to the fused
+    9-point stencil floor of the same process (and to the exp bound); fwd+grad / fwd compiled."""
+    from deep_irl.testing.bench_maps import FAMILIES
+
+    bound = exp_bound_seconds(128, 16, 256, limits)
+    rows = {}
+    print(f"floor ({threads} thread(s)): N=128 B=16 T=256, 8-connected, float32; exp bound {bound:.3f} s")
+    print(
+        f"  {'family':10s} {'plain9':>7s} {'plain5':>7s} {'floor9':>7s} {'floor5':>7s} {'eager':>7s} "
+        f"{'compiled':>8s} {'/plain9':>7s} {'/floor9':>7s} "
+        f"{'fwd+grad':>8s} {'/fwd':>5s} {'eager/floor9':>12s} {'warm-up':>7s} {'rel diff':>8s} "
+        f"{'err eager':>9s} {'err comp':>9s}"
+    )
+    for fam in FAMILIES:
+        r = _worker(
+            {"mode": "floor", "n": 128, "batch": 16, "family": fam, "reps": reps, "threads": threads},
+            {**os.environ, "OMP_NUM_THREADS": str(threads)},
+        )
+        r.update(
+            exp_bound_s=bound,
+            compiled_over_floor=r["compiled_s"] / r["floor9_s"],
+            compiled_over_plain=r["compiled_s"] / r["plain9_s"],
+            eager_over_floor=r["eager_s"] / r["floor9_s"],
+            grad_over_fwd=r["compiled_grad_s"] / r["compiled_s"],
+            compiled_over_exp_bound=r["compiled_s"] / bound,
+        )
+        rows[fam] = r
+        print(
+            f"  {fam:10s} {r['plain9_s']:7.3f} {r['plain5_s']:7.3f} {r['floor9_s']:7.3f} {r['floor5_s']:7.3f} "
+            f"{r['eager_s']:7.3f} {r['compiled_s']:8.3f} {r['compiled_over_plain']:7.2f} "
+            f"{r['compiled_over_floor']:7.2f} {r['compiled_grad_s']:8.3f} {r['grad_over_fwd']:5.2f} "
+            f"{r['eager_over_floor']:12.2f} {r['compile_warmup_s']:7.1f} {r['rel_diff_compiled_vs_eager']:8.1e} "
+            f"{r['rel_err_eager_vs_float64']:9.1e} {r['rel_err_compiled_vs_float64']:9.1e}",
+            flush=True,
+        )
+    return rows
+
+
 def growth_exponent(rows: list[dict], variant: str, batch: int) -> float | None:
     pts = [(r["n"], r["forward_s"]) for r in rows if r["variant"] == variant and r["batch"] == batch]
     pts = [p for p in pts if p[0] >= 32]
@@ -340,6 +474,11 @@ def main(argv: list[str] | None = None) -> dict:
         help="only the acceptance checks: the three map families at N=128 B=16 T=256 against the exp "
         "bound, N=64 B=1 against the dense baseline, fwd+grad / fwd, N=256 B=16 T=512 peak memory",
     )
+    ap.add_argument(
+        "--floor",
+        action="store_true",
+        help="only the floor checks: the planner eager and compiled against a fused 9- and 5-point stencil",
+    )
     ap.add_argument("--skip-256", action="store_true", help="acceptance: leave out the N=256 memory case")
     ap.add_argument(
         "--threads",
@@ -351,7 +490,8 @@ def main(argv: list[str] | None = None) -> dict:
     ap.add_argument("--worker", default=None, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.worker:
-        print(json.dumps(run_case(json.loads(args.worker))))
+        case = json.loads(args.worker)
+        print(json.dumps(floor_case(case) if case.get("mode") == "floor" else run_case(case)))
         return {}
 
     sizes = args.sizes or ([16, 32] if args.quick else [16, 32, 64, 128, 256])
@@ -362,6 +502,16 @@ def main(argv: list[str] | None = None) -> dict:
         f"machine: {os.cpu_count()} cores, torch {torch.__version__}, {torch.get_num_threads()} threads; "
         f"exp {limits['exp_per_s'] / 1e9:.2f} G/s (float32), copy bandwidth {limits['bandwidth_Bps'] / 1e9:.1f} GB/s"
     )
+    if args.floor:
+        out = {
+            "machine": {"cores": os.cpu_count(), "torch": torch.__version__, **limits},
+            "floor": floor_checks(limits, args.reps, torch.get_num_threads()),
+            "argv": sys.argv[1:],
+        }
+        if args.json:
+            with open(args.json, "w") as f:
+                json.dump(out, f, indent=2)
+        return out
     acceptance = acceptance_checks(
         limits, args.reps, with_256=not args.skip_256, threads=torch.get_num_threads()
     )

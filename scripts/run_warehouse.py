@@ -58,8 +58,9 @@ def build_dataset(map_yaml: str, out: Path, seed: int, windows: bool) -> Path:
     return out
 
 
-def train(data: Path, run_dir: Path, steps: int, windows: bool) -> dict:
+def train(data: Path, run_dir: Path, steps: int, windows: bool, compile_: str = "auto") -> dict:
     overrides = [
+        f"planner.compile={compile_}",
         f"data.path={data}",
         "data.split=[0.34,0.33,0.33]",
         "trainer.objective=likelihood",
@@ -180,6 +181,7 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--mode", choices=["windows", "whole"], default="windows")
     ap.add_argument("--steps", type=int, default=100)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--compile", default="auto", choices=["auto", "true", "false"], help="planner.compile")
     ap.add_argument("--out", default=str(ROOT / "outputs" / "warehouse"))
     ap.add_argument("--json", default=str(ROOT / "docs" / "results" / "warehouse.json"))
     ap.add_argument("--png", default=str(ROOT / "docs" / "img" / "warehouse_cost.png"))
@@ -190,7 +192,7 @@ def main(argv: list[str] | None = None) -> None:
     name = f"warehouse_expert_{'win' if windows else 'whole'}_s{args.seed}.npz"
     data = build_dataset(args.map, out / name, args.seed, windows)
     run_dir = out / f"run_{args.mode}"
-    run = train(data, run_dir, args.steps, windows)
+    run = train(data, run_dir, args.steps, windows, args.compile)
     held = judge(args.map, run_dir)
     learned, passable, ros = held.pop("_maps")
     if windows:

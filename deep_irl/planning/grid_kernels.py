@@ -6,12 +6,14 @@ Two recursions use them:
   d_{t+1}(s') = exp(V_{t+1}(s') + LSE_a [X(s' - m_a) + mask'_a(s')]) with X = log(d) - (V_t - r),
   an exact rewrite of d_{t+1}(s') = sum_{(s, a) -> s'} d_t(s) pi_t(a|s) for deterministic moves;
 * partition (Z) space: sums of shifted views weighted by per-move edge weights (the move rule,
-  the stay weight and the per-cell offsets folded into one tensor per block of steps).
+  the stay weight and the per-cell offsets folded into one tensor per block of steps), on a flat
+  padded layout where each whole step (stencil, per-map scale, the next divisor and the range
+  check's minimum as fused reductions, the forward pass's accumulation) is one loop per map
+  once compiled (:class:`GridSteps`, :mod:`deep_irl.planning.compiled`).
 
 Masks: a shifted view of a padded array already gives "nothing" off the map, and impassable cells
 hold NEG (log) or 0 (Z); only the corner rule of diagonal moves and, for ``invalid="stay"``, the
-extra weight of the stay action need explicit tensors. ``torch.compile`` can fuse each step into
-one loop (``compile=True`` in the planner).
+extra weight of the stay action need explicit tensors.
 """
 
 from __future__ import annotations
@@ -143,83 +145,273 @@ def log_visit_step(d, v_t, v_next, reward, live, state_mask, moves, log_corner_r
 
 
 # ---------------------------------------------------------------------- partition steps
-def renew_weights(weights, num, den, moves) -> torch.Tensor:
-    """In place: weights_a(s) *= num(s + m_a) * den(s), for (A, B, H, W) weights.
-
-    When a block absorbs Z into the per-cell offsets (o_new = o_old + log Z),
-    E_new = E_old * Z(s + m_a) / Z(s): ``num`` = Z, ``den`` = 1 / Z (0 where Z is 0), no exp and
-    no float64 pass; ``num`` = 1 / Z, ``den`` = Z undoes it (the forward pass walks the blocks
-    back). Moves into cells where ``num`` is 0 have weight 0 already (walls).
-    """
-    H, W = weights.shape[-2:]
-    views = _views(F.pad(num, (1, 1, 1, 1)), moves, H, W, +1)
-    for w, v in zip(weights.unbind(0), views, strict=True):
-        w.mul_(v).mul_(den)
-    return weights
-
-
-def reverse_weights(weights, moves) -> torch.Tensor:
-    """E'_a(s') = E_a(s' - m_a): the edge weights indexed at the target (for the forward pass)."""
-    H, W = weights.shape[-2:]
-    wp = F.pad(weights, (1, 1, 1, 1))
-    return torch.stack(
-        [wp[i, :, 1 - dr : 1 - dr + H, 1 - dc : 1 - dc + W] for i, (dr, dc) in enumerate(moves)]
-    )
+# Layout. Every per-cell tensor of the partition form on a grid is zero-padded by one cell and
+# flattened per map: (B, P) with P = (H + 2) Wp, Wp = W + 2 (edge weights (A, B, P); a kernel
+# that renews them writes into a list of the planes of another (A, B, P) tensor, so that each
+# plane's range is written in place: a copy into the range of a plane of one (A, B, P) argument
+# made inductor rewrite all of it per plane). A step
+# computes one contiguous range per map, [Wp + 1, Wp + 1 + L) with L = H Wp - 2 (rows 1..H,
+# the pad columns between them included), so each step is a single 1-D loop per map with its
+# per-map reductions in the same loop (inductor fuses them; a (B, H, W) loop nest over padded
+# strides it does not), and the shifted views are flat offsets dr Wp + dc. Every edge weight is 0
+# on the pad columns, so the step writes 0 there and the border stays zero.
+#
+# Each kernel below exists twice, with the same arguments and the same arithmetic: a functional
+# form for torch.compile (``*`` names; one fused loop per step) and an eager form (``*_eager``,
+# in place, the fewest ops: on small maps a step is bound by op dispatch). ``fused_kernels``
+# picks the pair's member (deep_irl.planning.compiled runs and caches the compiled ones).
 
 
-def weighted_stencil(x, moves, weights, sign: int, padded: bool = False) -> torch.Tensor:
-    """out(s) = sum_a weights_a(s) x(s + sign * m_a), accumulated in place; ``x`` is padded here,
-    or already zero-padded by one cell (``padded=True``: (..., H + 2, W + 2), no copy)."""
-    if padded:
-        H, W = x.shape[-2] - 2, x.shape[-1] - 2
+def region(x: torch.Tensor, Wp: int) -> torch.Tensor:
+    """The computed range of a flat padded (..., P) tensor: (..., L), L = P - 2 Wp - 2."""
+    return x.narrow(-1, Wp + 1, x.shape[-1] - 2 * Wp - 2)
+
+
+def shifted(x: torch.Tensor, Wp: int, dr: int, dc: int) -> torch.Tensor:
+    """The computed range of ``x`` shifted by (dr, dc): out[s] = x[s + dr Wp + dc]."""
+    return x.narrow(-1, Wp + 1 + dr * Wp + dc, x.shape[-1] - 2 * Wp - 2)
+
+
+def _norms(y: torch.Tensor, pen: torch.Tensor):
+    """Per map: the divisor m (the maximum of y, 1 where it is 0) and min over states of y / m
+    (``pen`` is 0 on states and +inf elsewhere)."""
+    m = y.amax(-1)
+    m = torch.where(m > 0, m, torch.ones_like(m))
+    return m, (y + pen).amin(-1) / m
+
+
+def back_step(zp, E, inv_m, pen, goal_block, gfac, out, moves, Wp: int):
+    """One backward step, fused: Y_t(s) = 1 / m_{t+1} sum_a E_a(s) Y_{t+1}(s + m_a) (+ the goals'
+    term ``goal_block * gfac``), written into ``out``'s range; returns (m_t, min_s Y_t / m_t).
+
+    The stored slices hold Y_t = m_t Z_t (the per-map divisor of a step is folded into the next
+    step's weights instead of a second pass over Z_t): ``zp`` is Y_{t+1}, ``inv_m`` 1 / m_{t+1}.
+    The edge weights carry the state weight w(s) = exp(r(s) - max r) of their source cell."""
+    y = None
+    for i, (dr, dc) in enumerate(moves):
+        v = shifted(zp, Wp, dr, dc) * region(E[i], Wp)
+        y = v if y is None else y + v
+    y = y * inv_m.unsqueeze(-1)
+    if goal_block is not None:
+        y = y + (region(goal_block, Wp) * gfac.unsqueeze(-1)).to(y.dtype)
+    region(out, Wp).copy_(y)
+    return _norms(y, region(pen, Wp))
+
+
+def back_step_eager(zp, E, inv_m, pen, goal_block, gfac, out, moves, Wp: int):
+    y = region(out, Wp)
+    for i, (dr, dc) in enumerate(moves):
+        if i == 0:
+            torch.mul(shifted(zp, Wp, dr, dc), region(E[i], Wp), out=y)
+        else:
+            y.addcmul_(shifted(zp, Wp, dr, dc), region(E[i], Wp))
+    y.mul_(inv_m.unsqueeze(-1))
+    if goal_block is not None:
+        y.add_((region(goal_block, Wp) * gfac.unsqueeze(-1)).to(y.dtype))
+    return _norms(y, region(pen, Wp))
+
+
+def absorb(zp, o, inv_m, o_out, Wp: int):
+    """A block's opening: o_new = o + log Z_{t+1} on the states (Z = Y inv_m), into ``o_out``'s
+    range (float64 offsets, the log in the slices' dtype)."""
+    z = region(zp, Wp)
+    lz = torch.log(torch.where(z > 0, z * inv_m.unsqueeze(-1), torch.ones_like(z)))
+    region(o_out, Wp).copy_(region(o, Wp) + lz.to(o.dtype))
+
+
+def absorb_eager(zp, o, inv_m, o_out, Wp: int):
+    z = region(zp, Wp)
+    lz = torch.where(z > 0, z * inv_m.unsqueeze(-1), torch.ones_like(z)).log_()
+    torch.add(region(o, Wp), lz, out=region(o_out, Wp))
+
+
+def back_open(zp, E, E_out, pen, goal_block, gfac, out, o, inv_m, o_out, moves, Wp: int):
+    """A block's first step: the offsets absorb Z_{t+1} (``o_out`` = o + log Z_{t+1}, as
+    :func:`absorb`, unless ``o`` is None: done before, when the goals' term needs the new
+    offsets), the edge weights are renewed into ``E_out`` (a list of planes) by the Z just
+    absorbed, E_new_a(s) = E_a(s) Y_{t+1}(s + m_a) / Y_{t+1}(s) (no exp), and the step itself
+    runs on Z_{t+1} = 1 in the new units (the states): Y_t = sum_a E_new_a (+ goals), in one
+    pass. Returns (m_t, min_s Y_t / m_t, the smallest nonzero and the largest new weight per map).
+
+    The weights' range is checked because the forward pass walks them back block by block
+    (multiplying by the inverse ratios): a weight that fell below the normal floats (a move into
+    a goal, whose value stays put while its neighbours' grow with the horizon) would come back
+    with its rounding multiplied up."""
+    z = region(zp, Wp)
+    pos = z > 0
+    if o is not None:
+        lz = torch.log(torch.where(pos, z * inv_m.unsqueeze(-1), torch.ones_like(z)))
+        region(o_out, Wp).copy_(region(o, Wp) + lz.to(o.dtype))
+    rinv = torch.where(pos, 1.0 / z, torch.zeros_like(z))
+    y = emax = emin = None
+    inf = torch.full_like(z, float("inf"))
+    for i, (dr, dc) in enumerate(moves):
+        e = region(E[i], Wp) * shifted(zp, Wp, dr, dc) * rinv
+        region(E_out[i], Wp).copy_(e)
+        epos = torch.where(e > 0, e, inf)
+        if y is None:
+            y, emax, emin = e, e, epos
+        else:
+            y, emax, emin = y + e, torch.maximum(emax, e), torch.minimum(emin, epos)
+    if goal_block is not None:
+        y = y + (region(goal_block, Wp) * gfac.unsqueeze(-1)).to(y.dtype)
+    region(out, Wp).copy_(y)
+    m, ratio = _norms(y, region(pen, Wp))
+    return m, ratio, emin.amin(-1), emax.amax(-1)
+
+
+def back_open_eager(zp, E, E_out, pen, goal_block, gfac, out, o, inv_m, o_out, moves, Wp: int):
+    """(``E_out``: the (A, B, P) tensor itself.)"""
+    if o is not None:
+        absorb_eager(zp, o, inv_m, o_out, Wp)
+    z = region(zp, Wp)
+    rinv = torch.where(z > 0, z.reciprocal(), torch.zeros_like(z))
+    y = region(out, Wp)
+    for i, (dr, dc) in enumerate(moves):
+        e = region(E_out[i], Wp)
+        torch.mul(region(E[i], Wp), shifted(zp, Wp, dr, dc), out=e).mul_(rinv)
+        if i == 0:
+            y.copy_(e)
+        else:
+            y.add_(e)
+    if goal_block is not None:
+        y.add_((region(goal_block, Wp) * gfac.unsqueeze(-1)).to(y.dtype))
+    m, ratio = _norms(y, region(pen, Wp))
+    emin = torch.where(E_out > 0, E_out, float("inf")).amin(0).amin(-1)
+    return m, ratio, emin, E_out.amax(0).amax(-1)
+
+
+def fwd_step(qp, E, yn, scale, q_out, total, moves, Wp: int, opening: bool):
+    """One forward step, fused, in the variable q_t = d_t / Y_t (the mass a state sends is
+    pi_t(a|s) d_t(s) = E_a(s) Z_{t+1}(s + m_a) q_t(s), the state weight being in E):
+
+        p(s') = sum_a (E_a q_t)(s' - m_a),  q_{t+1} = p / m_{t+1}  (``opening``: p / Y_{t+1}),
+        total += Y_{t+1} q_{t+1}  (= d_{t+1}).
+
+    ``yn``: the slice Y_{t+1}; ``scale``: 1 / m_{t+1} (unused when ``opening``: step t opened a
+    block, so it read Z_{t+1} = 1 on the states, in units where Z_{t+1} m_{t+1} = Y_{t+1})."""
+    p = None
+    for i, (dr, dc) in enumerate(moves):
+        v = shifted(E[i], Wp, -dr, -dc) * shifted(qp, Wp, -dr, -dc)
+        p = v if p is None else p + v
+    y = region(yn, Wp)
+    if opening:
+        q = p * torch.where(y > 0, 1.0 / y, torch.zeros_like(y))
     else:
-        H, W = x.shape[-2:]
-        x = F.pad(x, (1, 1, 1, 1))
-    views = _views(x, moves, H, W, sign)
-    ws = weights.unbind(0)
-    acc = views[0] * ws[0]
-    for v, w in zip(views[1:], ws[1:], strict=True):
-        acc.addcmul_(v, w)
-    return acc
+        q = p * scale.unsqueeze(-1)
+    region(q_out, Wp).copy_(q)
+    t = region(total, Wp)
+    t.copy_(t + y * q)
 
 
-def z_value_step(z_next_padded, w_live, goal_term, not_state, moves, weights, out):
-    """One normalised backward step: Z_t / m_t written into ``out``, the per-map divisor m_t,
-    each map's smallest Z_t.
-
-    Y_t(s) = w(s) sum_a E_a(s) Z_{t+1}(s + m_a) on live cells plus ``goal_term`` (the terminal
-    cells' exp(r(g)) in this step's units, or None); m_t is the per-map maximum of Y_t.
-    ``z_next_padded``: Z_{t+1} zero-padded by one cell (the planner stores Z that way, so no step
-    copies it into a padded array); ``out``: the interior of the padded store of Z_t.
-    ``not_state`` (B, H, W) bool: the impassable cells (left out of the smallest Z).
-    """
-    y = weighted_stencil(z_next_padded, moves, weights, +1, padded=True).mul_(w_live)
-    if goal_term is not None:
-        y.add_(goal_term)
-    m = y.reshape(y.shape[0], -1).amax(1)
-    m = torch.where(m > 0, m, 1.0)
-    z = torch.div(y, m.view(-1, 1, 1), out=out)
-    return z, m, z.masked_fill(not_state, 1.0).reshape(z.shape[0], -1).amin(1)
+def fwd_step_eager(qp, E, yn, scale, q_out, total, moves, Wp: int, opening: bool):
+    q = region(q_out, Wp)
+    for i, (dr, dc) in enumerate(moves):
+        if i == 0:
+            torch.mul(shifted(E[i], Wp, -dr, -dc), shifted(qp, Wp, -dr, -dc), out=q)
+        else:
+            q.addcmul_(shifted(E[i], Wp, -dr, -dc), shifted(qp, Wp, -dr, -dc))
+    y = region(yn, Wp)
+    if opening:
+        q.mul_(torch.where(y > 0, y.reciprocal(), torch.zeros_like(y)))
+    else:
+        q.mul_(scale.unsqueeze(-1))
+    region(total, Wp).addcmul_(y, q)
 
 
-def z_visit_step(d, z_t, z_next, w_live, norm, moves, rev_weights, u_padded):
-    """d_{t+1}(s') = Z_{t+1}(s') sum_a E'_a(s') u(s' - m_a), u = d w / (Z_t m_t) (= d / S_t), with
-    E'_a(s') = E_a(s' - m_a) (:func:`reverse_weights`). ``u_padded`` (B, H + 2, W + 2), zero on
-    its border: scratch that u is written into (so no step pads it)."""
-    # Floor of Z_t m_t: where Z_t is 0 (impassable cells) d is 0 too, so the floor only avoids
-    # 0 / 0; a map whose Z fell that low on a state is replanned anyway.
-    u = torch.mul(d, w_live, out=u_padded[:, 1:-1, 1:-1])
-    u.div_((z_t * norm).clamp_min_(torch.finfo(z_t.dtype).tiny))
-    return weighted_stencil(u_padded, moves, rev_weights, -1, padded=True).mul_(z_next)
+def renew_back(E, yt, E_out, moves, Wp: int):
+    """The forward pass walking a block back (step t - 1 opened it by absorbing Z_t):
+    E_old_a(s) = E_a(s) Y_t(s) / Y_t(s + m_a), into ``E_out`` (a list of planes)."""
+    r = torch.where(yt > 0, 1.0 / yt, torch.zeros_like(yt))
+    y = region(yt, Wp)
+    for i, (dr, dc) in enumerate(moves):
+        region(E_out[i], Wp).copy_(region(E[i], Wp) * y * shifted(r, Wp, dr, dc))
 
 
-_COMPILED: dict = {}
+def renew_back_eager(E, yt, E_out, moves, Wp: int):
+    r = torch.where(yt > 0, yt.reciprocal(), torch.zeros_like(yt))
+    y = region(yt, Wp)
+    for i, (dr, dc) in enumerate(moves):
+        torch.mul(region(E[i], Wp), shifted(r, Wp, dr, dc), out=region(E_out[i], Wp)).mul_(y)
+
+
+def weights_from_offsets(base: torch.Tensor, o: torch.Tensor, moves, Wp: int) -> torch.Tensor:
+    """E_a(s) = base_a(s) exp(o(s + m_a) - o(s)) as flat padded (A, B, P) weights (zero pads)
+    from flat padded float64 offsets ``o`` (B, P)."""
+    E = torch.zeros_like(base)
+    oc = region(o, Wp)
+    for i, (dr, dc) in enumerate(moves):
+        b = region(base[i], Wp)
+        diff = (shifted(o, Wp, dr, dc) - oc).masked_fill(b == 0, 0.0)
+        torch.mul(torch.exp(diff).to(b.dtype), b, out=region(E[i], Wp))
+    return E
+
+
+# ---------------------------------------------------------------------- the floor
+def stencil_floor(zp, E, out, moves, Wp: int):
+    """The least a step of the recursion does, fused (the benchmark's floor): out = sum_a E_a(s)
+    z(s + m_a) over the flat padded layout, one read of each weight and of z, one write."""
+    y = None
+    for i, (dr, dc) in enumerate(moves):
+        v = shifted(zp, Wp, dr, dc) * region(E[i], Wp)
+        y = v if y is None else y + v
+    region(out, Wp).copy_(y)
+
+
+FUSED = {
+    "back_step": (back_step, back_step_eager),
+    "back_open": (back_open, back_open_eager),
+    "absorb": (absorb, absorb_eager),
+    "fwd_step": (fwd_step, fwd_step_eager),
+    "renew_back": (renew_back, renew_back_eager),
+}
 
 
 def maybe_compiled(fn, compile: bool):
-    """``fn`` or its torch.compile'd version (compiled once per process)."""
-    if not compile:
+    """``fn`` or its torch.compile'd version (log space's kernels; compiled once per process,
+    with dynamic shapes so that a new map size or batch does not recompile)."""
+    if compile is not True:
         return fn
-    if fn not in _COMPILED:
-        _COMPILED[fn] = torch.compile(fn, dynamic=False)
-    return _COMPILED[fn]
+    from deep_irl.planning.compiled import compiled
+
+    return compiled(fn, ("log-space",), fullgraph=False)  # its views read storage offsets
+
+
+class GridSteps:
+    """The partition form's step kernels for one grid problem, compiled (``use_compiled``) or
+    eager, with the moves and the padded row length bound. ``mode``: the ``compile`` setting
+    (True or "auto": how a compile failure is handled, :func:`compiled.kernel`)."""
+
+    def __init__(self, moves, Wp: int, has_goals: bool, use_compiled: bool, mode) -> None:
+        from deep_irl.planning import compiled as ck
+
+        self.moves, self.Wp, self.compiled, self.has_goals = tuple(moves), Wp, use_compiled, has_goals
+        mv = self.moves
+
+        def k(name, *variant):
+            return ck.kernel(FUSED[name], (name, mv, *variant), use_compiled, mode)
+
+        self._back_step = k("back_step", has_goals)
+        self._back_open = k("back_open", has_goals)
+        self._absorb = k("absorb")
+        self._fwd = {False: k("fwd_step", False), True: k("fwd_step", True)}
+        self._renew = k("renew_back")
+
+    def back_step(self, zp, E, inv_m, pen, goal_block, gfac, out):
+        return self._back_step(zp, E, inv_m, pen, goal_block, gfac, out, self.moves, self.Wp)
+
+    def absorb(self, zp, o, inv_m, o_out):
+        self._absorb(zp, o, inv_m, o_out, self.Wp)
+
+    def back_open(self, zp, E, E_out, pen, goal_block, gfac, out, o=None, inv_m=None, o_out=None):
+        """(``o``, ``inv_m``, ``o_out``: absorb in the same pass; None when done before.)"""
+        planes = list(E_out.unbind(0)) if self.compiled else E_out
+        return self._back_open(
+            zp, E, planes, pen, goal_block, gfac, out, o, inv_m, o_out, self.moves, self.Wp
+        )
+
+    def fwd_step(self, qp, E, yn, scale, q_out, total, opening: bool):
+        self._fwd[opening](qp, E, yn, scale, q_out, total, self.moves, self.Wp, opening)
+
+    def renew_back(self, E, yt, E_out):
+        self._renew(E, yt, list(E_out.unbind(0)), self.moves, self.Wp)

@@ -26,9 +26,15 @@ overflow (|r| in the hundreds), and marks the maps that fail; the dispatcher
 (:mod:`deep_irl.planning.soft_vi`) replans those alone and records them in
 :attr:`PartitionPlan.fallback`.
 
-Each step is one fused weighted sum: the grid stencil kernels (:mod:`deep_irl.planning.grid_kernels`)
-or the MDP's own ``expect_sum`` / ``push_weighted`` (one multiply-add per motion primitive on a
-state lattice, a gather on a tabular MDP).
+The stored slices hold Y_t = m_t Z_t, Z_t before its division by m_t: the division is folded into
+the next step's weights (step t - 1 multiplies by 1 / m_t, a per-map scalar), so a step is one pass
+over the map that also finds the next divisor (and the range check's minimum) as a fused
+reduction. The forward pass runs in q_t = d_t / Y_t, where m_t cancels the same way.
+
+Each step is one fused weighted sum: the grid stencil kernels (:mod:`deep_irl.planning.grid_kernels`,
+compiled into one loop per step where it pays, :mod:`deep_irl.planning.compiled`) or the MDP's
+own ``expect_sum`` / ``push_weighted`` (one multiply-add per motion primitive on a state lattice,
+a gather on a tabular MDP).
 
 Memory (:mod:`deep_irl.planning.checkpoints`): within a budget ``memory_gb`` the backward pass keeps
 every k-th Z slice with its block's offsets (a checkpoint); the forward pass recomputes one
@@ -48,6 +54,7 @@ import torch
 import torch.nn.functional as F
 
 from deep_irl.mdp import GridMDP, StateLatticeMDP, TabularMDP
+from deep_irl.planning import compiled as ck
 from deep_irl.planning import grid_kernels as gk
 from deep_irl.planning.bellman import MDPLike, is_state_reward
 from deep_irl.planning.checkpoints import SegmentCache, checkpoint_stride, checkpoint_times
@@ -61,6 +68,9 @@ _TINY = {torch.float32: 2.0**-100, torch.float64: 2.0**-1000}
 # best by at most ~K (log A + reward range) nats: 8 * (2.2 + 3.2) = 43 for the reward-scale-3
 # benchmark maps, well inside float32's ~69 (the range check catches the rest).
 BLOCK = 8
+# Steps between the backward pass's checks whether any map is still in range (an early stop when
+# none is; every step is still checked, at the end): a host sync, so not every step.
+EARLY_STOP = 64
 
 
 def applicable(mdp: MDPLike, reward: torch.Tensor, horizon: int | None, gamma: float) -> tuple[bool, str]:
@@ -110,10 +120,16 @@ class _Record:
 
 
 class _Recursion:
-    """One plan's constants, and backward steps from any :class:`_Cursor`."""
+    """One plan's constants, and backward steps from any :class:`_Cursor`.
 
-    def __init__(self, mdp: MDPLike, reward: torch.Tensor, horizon: int, compile: bool) -> None:
-        self.mdp, self.T, self.compile = mdp, horizon, compile
+    On a grid every per-cell tensor of the recursion is kept zero-padded and flattened per map,
+    (B, P) with P = (H + 2)(W + 2) (edge weights (A, B, P), offsets (B, P) float64), each a
+    tensor of its own: the layout of the fused kernels (:mod:`deep_irl.planning.grid_kernels`). ``compile``: the setting
+    (True, False or "auto"); ``self.compiled``: what it resolved to for this problem.
+    """
+
+    def __init__(self, mdp: MDPLike, reward: torch.Tensor, horizon: int, compile) -> None:
+        self.mdp, self.T = mdp, horizon
         self.dtype = dtype = reward.dtype
         self.B = B = mdp.batch_size
         self.bshape = bshape = (B, *([1] * len(mdp.state_shape)))
@@ -121,6 +137,8 @@ class _Recursion:
         self.device = mask.device
         live = mask & ~mdp.terminal
         self.grid = grid = isinstance(mdp, GridMDP)
+        self.compile = compile
+        self.compiled = ck.resolve(compile, mask.numel(), fused=grid)
         self.state_reward = state_reward = is_state_reward(mdp, reward)
         if state_reward:
             rmax = reward.masked_fill(~mask, float("-inf")).reshape(B, -1).amax(1)
@@ -142,18 +160,26 @@ class _Recursion:
             self.goal_log = -rmax.to(torch.float64).view(bshape).expand(mask.shape)
         self.has_goals = bool(mdp.terminal.any())
         self.rmax64 = rmax.to(torch.float64).view(bshape)
+        # 0 on the states, +inf elsewhere: the range check's minimum runs over the states only.
+        pen = torch.zeros(mask.shape, dtype=dtype, device=self.device).masked_fill(~mask, float("inf"))
         if grid:
-            self.value_step = gk.maybe_compiled(gk.z_value_step, compile)
-            self.not_state = ~mask
-            self.moves = tuple(mdp.moves)
-            self.base = move_weights(mdp, dtype)  # block 0: all offsets 0, E_a = the move weights
             H, W = mdp.state_shape
-            self.slice_shape = (B, H + 2, W + 2)
+            self.Wp = W + 2
+            self.moves = tuple(mdp.moves)
+            self.pad_shape = (B, H + 2, W + 2)
+            self.slice_shape = (B, (H + 2) * (W + 2))  # stored flat: the kernels' layout
+            # block 0: all offsets 0, E_a = the move weights, times the state weight w(s) of the
+            # source cell (so that no kernel reads w: y(s) = sum_a E_a(s) Z(s + m_a))
+            self.base = _flat(move_weights(mdp, dtype) * self.w_live)
+            self.pen = _flat(pen, float("inf"))
+            self.goal_log = _flat(self.goal_log)
+            self.terminal = _flat(mdp.terminal, False)
+            self.steps = gk.GridSteps(self.moves, self.Wp, self.has_goals, self.compiled, compile)
         else:
             self.base = base
-            self.not_state = (~mask).to(dtype)
+            self.pen = pen
+            self.terminal = mdp.terminal
             self.slice_shape = (B, *mdp.pad_states(mask[:1].to(dtype)).shape[1:])
-            self.scratch = torch.empty(mask.shape, dtype=dtype, device=self.device)
 
     # ------------------------------------------------------------------ slices
     @property
@@ -164,34 +190,56 @@ class _Recursion:
         return n * self.dtype.itemsize
 
     def interior(self, zp: torch.Tensor) -> torch.Tensor:
-        """The (B, *state) interior of a padded slice."""
+        """The (B, *state) interior of a padded slice (on a grid also of a flat (B, P) tensor)."""
         if self.grid:
-            return zp[:, 1:-1, 1:-1]
+            Hp, Wp = self.pad_shape[-2:]
+            return zp.view(*zp.shape[:-1], Hp, Wp)[..., 1:-1, 1:-1]
         return _interior(self.mdp, zp)
 
-    def empty_slices(self, n: int) -> torch.Tensor:
-        """(n, *slice) with a zero border (every step writes the whole interior)."""
-        store = torch.empty((n, *self.slice_shape), dtype=self.dtype, device=self.device)
-        m = 1 if self.grid else self.mdp.margin
-        if m:
-            for border in (store[..., :m, :], store[..., -m:, :], store[..., :, :m], store[..., :, -m:]):
-                border.zero_()
-        return store
+    def offsets_view(self, o: torch.Tensor) -> torch.Tensor:
+        """Offsets as (B, *state) (a grid keeps them flat and padded)."""
+        return self.interior(o) if self.grid else o
+
+    def flat(self, zp: torch.Tensor) -> torch.Tensor:
+        """A grid slice as the kernels' flat (B, P) tensor (how a grid stores them)."""
+        return zp
+
+    def empty_slices(self, n: int) -> list[torch.Tensor]:
+        """n slices with a zero border (every step writes the whole interior), each its own tensor:
+        a compiled kernel then sees the same kind of input (no view of a shared store, storage
+        offset 0) at every step, and never recompiles for it (:mod:`deep_irl.planning.compiled`)."""
+        out = []
+        for _ in range(n):
+            x = torch.empty(self.slice_shape, dtype=self.dtype, device=self.device)
+            if self.grid:  # what the kernels' range (rows 1..H, from (1, 1) to (H, W)) leaves out
+                e = self.pad_shape[-1] + 1
+                x[:, :e].zero_()
+                x[:, -e:].zero_()
+            elif self.mdp.margin:
+                m = self.mdp.margin
+                for border in (x[..., :m, :], x[..., -m:, :], x[..., :, :m], x[..., :, -m:]):
+                    border.zero_()
+            out.append(x)
+        return out
+
+    def zero_offsets(self) -> torch.Tensor:
+        shape = self.slice_shape if self.grid else self.mask.shape
+        return torch.zeros(shape, dtype=torch.float64, device=self.device)
 
     def top(self, zp: torch.Tensor) -> _Cursor:
         """The cursor at T: Z_T = 1 on the states (grid: 0 off them; other MDPs: 1 everywhere, as
-        no weight reads non-states and the forward pass can divide by Z without a guard)."""
+        no weight reads non-states)."""
         z = self.interior(zp)
         if self.grid:
+            zp.zero_()  # the pad columns too (the kernels read them, times a weight of 0)
             z.copy_(self.mask)
         else:
             z.fill_(1.0)
-        goal_block = torch.exp(self.goal_log).masked_fill(~self.mdp.terminal, 0.0) if self.has_goals else None
-        o = torch.zeros(self.mask.shape, dtype=torch.float64, device=self.device)
-        return _Cursor(self.T, zp, self.base.clone(), 0, o, 0.0, goal_block)
+        goal_block = torch.exp(self.goal_log).masked_fill(~self.terminal, 0.0) if self.has_goals else None
+        return _Cursor(self.T, zp, self.base.clone(), 0, self.zero_offsets(), 0.0, goal_block)
 
     def resume(self, t: int, zp: torch.Tensor, o: torch.Tensor, rec: _Record) -> _Cursor:
-        """The cursor at a checkpoint t (Z_t ``zp`` in the units of offsets ``o``): the edge
+        """The cursor at a checkpoint t (Y_t ``zp`` in the units of offsets ``o``): the edge
         weights and the goals' Z of its block rebuilt from the offsets."""
         if t == self.T:
             return self.top(zp)
@@ -199,20 +247,20 @@ class _Recursion:
         goal_ref: torch.Tensor | float = 0.0
         goal_block = None
         if self.has_goals:
-            goal_ref = rec.logscale[rec.opened[j] + 1].view(self.bshape) if j > 0 else 0.0
-            goal_block = torch.exp(self.goal_log - o - goal_ref).masked_fill(~self.mdp.terminal, 0.0)
+            goal_ref = rec.logscale[rec.opened[j] + 1].view(self._gshape) if j > 0 else 0.0
+            goal_block = torch.exp(self.goal_log - o - goal_ref).masked_fill(~self.terminal, 0.0)
         return _Cursor(t, zp, self.weights_from_offsets(o), j, o, goal_ref, goal_block)
+
+    @property
+    def _gshape(self) -> tuple[int, ...]:
+        return (self.B, 1) if self.grid else self.bshape
 
     def weights_from_offsets(self, o: torch.Tensor) -> torch.Tensor:
         """E_a(s) = base_a(s) exp(o(next_a(s)) - o(s)): the edge weights of a block with offsets o
         (what the in-place renewals of the backward pass arrive at, to float rounding)."""
         if self.grid:
-            H, W = self.mdp.state_shape
-            op = F.pad(o, (1, 1, 1, 1))
-            views = gk._views(op, self.moves, H, W, +1)
-            diff = torch.stack([v - o for v in views])  # (A, B, H, W) float64
-        else:
-            diff = self.mdp.expect(o) - o.unsqueeze(1)  # (B, A, *state)
+            return gk.weights_from_offsets(self.base, o, self.moves, self.Wp)
+        diff = self.mdp.expect(o) - o.unsqueeze(1)  # (B, A, *state)
         e = torch.exp(diff.masked_fill(self.base == 0, 0.0)).to(self.dtype)
         return e.mul_(self.base)
 
@@ -227,14 +275,14 @@ class _Recursion:
         main: bool = False,
         keep_offsets: Callable[[int], bool] = lambda j: False,
         offsets: dict[int, torch.Tensor] | None = None,
-        probe: Callable[[int, torch.Tensor, torch.Tensor], None] | None = None,
+        probe: Callable[[int, torch.Tensor, torch.Tensor, torch.Tensor], None] | None = None,
     ) -> tuple[_Cursor, torch.Tensor | None]:
-        """Backward steps t = cur.t - 1 .. t_stop from ``cur``, each Z_t written into ``slot(t)``.
+        """Backward steps t = cur.t - 1 .. t_stop from ``cur``, each Y_t written into ``slot(t)``.
 
         ``main``: the first pass (it also computes L_t with goals, checks the float range and stops
         early when every map is out of it; returns the per-map ``ok``); else a recomputation (the
         record's L_t are read). Offsets of the blocks opened here go into ``offsets`` when
-        ``keep_offsets(j)``. ``probe(t, z_t, o)`` sees every new slice.
+        ``keep_offsets(j)``. ``probe(t, y_t, o, m_t)`` sees every new slice.
         """
         mdp, B, bshape, dtype = self.mdp, self.B, self.bshape, self.dtype
         T, grid, has_goals = self.T, self.grid, self.has_goals
@@ -242,77 +290,96 @@ class _Recursion:
         zp, goal_ref, goal_block = cur.zp, cur.goal_ref, cur.goal_block
         ok = torch.ones(B, dtype=torch.bool, device=self.device) if main else None
         tiny = _TINY[dtype]
-        smallest: list[torch.Tensor] = []  # per step and map, the smallest Z on a state
+        # per map, the smallest Z_t on a state over the steps so far (checked at the end, and
+        # every EARLY_STOP steps for an early stop when no map is in range any more)
+        lowest = torch.ones(B, dtype=dtype, device=self.device)
+        inv_m = rec.norm[cur.t].reciprocal()  # the stored Y_{t+1} = m_{t+1} Z_{t+1}
+        spare = torch.zeros_like(weights) if grid else None  # the grid's renewed weights go here
+        if grid:
+            steps = self.steps
         for t in range(cur.t - 1, t_stop - 1, -1):
-            z_next = self.interior(zp)
-            z_next_padded = zp
             new_block = t < T - 1 and (T - 1 - t) % BLOCK == 0
+            out = slot(t)
+            zt = self.interior(out)
             if new_block:
                 # A new block: absorb Z_{t+1} into per-state offsets, so that no state drifts out of
                 # range however far it falls behind the map's best over the horizon.
-                pos = z_next > 0
-                o = torch.add(o, torch.log(torch.where(pos, z_next, 1.0)))  # float64 + float32
+                if grid:
+                    o_new = torch.zeros_like(o)
+                    if has_goals:  # the goals' term needs the new offsets first
+                        steps.absorb(self.flat(zp), o, inv_m, o_new)
+                        absorbing = ()
+                    else:  # in the step's own pass
+                        absorbing = (o, inv_m, o_new)
+                    o = o_new
+                else:
+                    z_next = self.interior(zp)
+                    pos = z_next > 0
+                    o = torch.add(o, torch.log(torch.where(pos, z_next * inv_m.view(bshape), 1.0)))
                 j += 1
                 rec.opened[j] = t
                 if offsets is not None and keep_offsets(j):
                     offsets[j] = o
-                if grid:
-                    # E_new = E_old * Z_{t+1}(s + m_a) / Z_{t+1}(s) (= exp(o_new(s + m_a) - o_new(s))).
-                    gk.renew_weights(weights, z_next, _inverse(z_next), self.moves)
-                    if main:
-                        ok &= torch.isfinite(weights.amax((0, 2, 3)))  # E >= 0: NaN/inf show in the max
-                else:
-                    # E_new(s, a) = E_old(s, a) * Z_{t+1}(next_a(s)) / Z_{t+1}(s): no exp.
-                    mdp.scale_by_successor(weights, zp, _inverse(z_next), padded=True)
-                    if main:
-                        ok &= torch.isfinite(weights.reshape(B, -1).amax(1))
-                z_next = pos.to(dtype)
-                if grid:
-                    z_next_padded = F.pad(z_next, (1, 1, 1, 1))
                 if has_goals:
-                    goal_ref = rec.logscale[t + 1].view(bshape)
-                    goal_block = torch.exp(self.goal_log - o - goal_ref).masked_fill(~mdp.terminal, 0.0)
+                    goal_ref = rec.logscale[t + 1].view(self._gshape)
+                    goal_block = torch.exp(self.goal_log - o - goal_ref).masked_fill(~self.terminal, 0.0)
             rec.block_of_step[t] = j
-            goal_term = None
+            gfac = None
             if has_goals:
                 # Terminal states hold exp(r(g)); in this step's units exp(rmax + L_{t+1} + o(g)).
-                goal_term = (goal_block * torch.exp(goal_ref - rec.logscale[t + 1].view(bshape))).to(dtype)
-            out = slot(t)
-            zt = self.interior(out)
-            if grid:
-                y, m, low = self.value_step(
-                    z_next_padded, self.w_live, goal_term, self.not_state, self.moves, weights, zt
-                )
-            else:
-                y = self.scratch
-                if new_block:
-                    mdp.expect_sum(z_next, weights, out=y)
+                if grid:  # per map, (B,): a tensor of its own for the kernels
+                    ref = goal_ref.view(B) if isinstance(goal_ref, torch.Tensor) else goal_ref
+                    gfac = torch.exp(ref - rec.logscale[t + 1])
                 else:
-                    mdp.expect_sum(zp, weights, out=y, padded=True)
+                    gfac = torch.exp(goal_ref - rec.logscale[t + 1].view(bshape))
+            if grid:
+                if new_block:
+                    # E_new = E_old * Z_{t+1}(s + m_a) / Z_{t+1}(s) (= exp(o_new(s + m_a) - o_new(s))),
+                    # and the step on Z_{t+1} = 1 (the states) in the new units, in one pass.
+                    zf, of = self.flat(zp), self.flat(out)
+                    m, ratio, wlow, whigh = steps.back_open(
+                        zf, weights, spare, self.pen, goal_block, gfac, of, *absorbing
+                    )
+                    weights, spare = spare, weights
+                    if main:  # every weight a normal float (NaN/inf show in the max)
+                        ok &= (wlow >= torch.finfo(dtype).tiny) & torch.isfinite(whigh)
+                else:
+                    m, ratio = steps.back_step(
+                        self.flat(zp), weights, inv_m, self.pen, goal_block, gfac, self.flat(out)
+                    )
+            else:
+                if new_block:
+                    # E_new(s, a) = E_old(s, a) * Z_{t+1}(next_a(s)) / Z_{t+1}(s): no exp.
+                    mdp.scale_by_successor(weights, zp, _inverse(self.interior(zp)), padded=True)
+                    if main:
+                        ok &= torch.isfinite(weights.reshape(B, -1).amax(1))
+                    mdp.expect_sum(pos.to(dtype), weights, out=zt)
+                else:
+                    mdp.expect_sum(zp, weights, out=zt, padded=True)
+                    zt.mul_(inv_m.view(bshape))
                 if self.state_reward:
-                    y.mul_(self.w_live)
-                if goal_term is not None:
-                    y.add_(goal_term)
-                m = y.reshape(B, -1).amax(1)
+                    zt.mul_(self.w_live)
+                if gfac is not None:
+                    zt.add_((goal_block * gfac).to(dtype))
+                m = zt.reshape(B, -1).amax(1)
                 m = torch.where(m > 0, m, torch.ones_like(m))
-                # Z_t = Y_t / m_t on the states and 1 elsewhere, in one pass into the padded store.
-                y = torch.addcmul(self.not_state, y, m.reciprocal().view(bshape), out=zt)
-                low = y.amin(tuple(range(1, y.ndim)))  # (non-states: 1, never below a state's max)
+                ratio = torch.add(zt, self.pen).reshape(B, -1).amin(1).div_(m)
             rec.norm[t] = m
             rec.block[t] = j
+            inv_m = m.reciprocal()
             if main:
                 if has_goals:  # the goal term reads L_{t+1} in the loop; else L is summed at the end
                     rec.logscale[t] = (
                         self.rmax64.view(B) + rec.logscale[t + 1] + torch.log(m).to(torch.float64)
                     )
-                smallest.append(low)
-                if t % 16 == 0 and not bool((ok & (torch.stack(smallest) >= tiny).all(0)).any()):
+                torch.minimum(lowest, ratio, out=lowest)
+                if t % EARLY_STOP == 0 and not bool((ok & (lowest >= tiny)).any()):
                     return cur, torch.zeros_like(ok)  # every map is out of range already: stop early
             if probe is not None:
-                probe(t, zt, o)
+                probe(t, zt, o, m)
             zp = out
         if main:
-            ok &= (torch.stack(smallest) >= tiny).all(0) if smallest else ok
+            ok &= lowest >= tiny
         return _Cursor(t_stop, zp, weights, j, o, goal_ref, goal_block), ok
 
 
@@ -335,13 +402,17 @@ class ZState:
     ``zhat(t)`` (B, *state) is Z_t in units exp(logscale[t] + offsets of block[t]): a per-map log
     scale (B,) and per-state float64 offsets (B, *state) that change every :data:`BLOCK` steps,
     so V_t = log zhat + logscale[t] + offsets. ``norm[t]`` (B,) is the per-map divisor m_t of step
-    t. Step t reads Z_{t+1} in the units of ``block_of_step[t]``: ``zhat(t + 1)`` inside a block,
+    t; the slices store Y_t = m_t Z_t (``padded(t)``, ``yhat(t)``: the divisor is folded into the
+    next step's weights, so no step makes a second pass to divide), and ``zhat(t)`` divides.
+    Step t reads Z_{t+1} in the units of ``block_of_step[t]``: ``zhat(t + 1)`` inside a block,
     and at a block's first step the states where Z_{t+1} > 0 (the new offsets absorb it).
     ``w_live`` = exp(r - max r) on live states for a state reward, the live-state indicator for a
     state-action reward. On a grid the slices are zero-padded by one cell (each step reads its
-    successors' shifted views directly); for the other MDPs by ``mdp.pad_states``, and they hold 1
-    instead of 0 off the states (no weight reads them; a forward pass can divide by Z_t without a
-    guard). ``stride``: None when every slice is kept, else the steps between checkpoints.
+    successors' shifted views directly; the kernels read them flat, :meth:`_Recursion.flat`),
+    and so are its weights and offsets; for the other MDPs the slices are padded by
+    ``mdp.pad_states``. Off the states the slices hold 0 (1 at T on lattices and tables, where no
+    weight reads them). ``stride``: None when every slice is kept, else the steps between
+    checkpoints.
     """
 
     def __init__(
@@ -357,6 +428,7 @@ class ZState:
         self.T = recursion.T
         self.w_live = recursion.w_live
         self.norm, self.logscale = rec.norm, rec.logscale
+        self.inv_norm = rec.norm.reciprocal()
         self.block, self.block_of_step = rec.block, rec.block_of_step
         self._kept, self._kept_offsets = slices, offsets
         if stride is None:
@@ -381,37 +453,49 @@ class ZState:
         o1 = self._kept_offsets[rec.block[t1]] if t1 < self.T else None
         cur = R.resume(t1, self._kept[t1], o1, rec) if t1 < self.T else R.top(self._kept[t1])
         offsets = {cur.j: cur.o}
-        cur, _ = R.run(cur, t0, rec, slices.__getitem__, keep_offsets=lambda j: True, offsets=offsets)
+        with torch.no_grad():
+            cur, _ = R.run(cur, t0, rec, slices.__getitem__, keep_offsets=lambda j: True, offsets=offsets)
         return _Segment(t0, t1, slices, offsets, cur.weights)
 
     def padded(self, t: int) -> torch.Tensor:
+        """The stored slice of step t: Y_t = m_t Z_t, padded."""
         if t in self._kept:
             return self._kept[t]
         return self.segment(t).slices[t]
 
-    def zhat(self, t: int) -> torch.Tensor:
+    def yhat(self, t: int) -> torch.Tensor:
+        """Y_t = m_t Z_t (B, *state): a view of the stored slice."""
         return self.recursion.interior(self.padded(t))
 
+    def zhat(self, t: int) -> torch.Tensor:
+        """Z_t (B, *state) (a new tensor: Y_t / m_t)."""
+        return self.yhat(t) * self.inv_norm[t].view(self.recursion.bshape)
+
     def offsets_of(self, t: int) -> torch.Tensor:
-        """The float64 offsets Z_t is stored in units of."""
+        """The float64 offsets Z_t is stored in units of (on a grid flat and padded, (B, P))."""
         j = self.block[t]
         if j in self._kept_offsets:
             return self._kept_offsets[j]
         return self.segment(t).offsets[j]
 
+    def opens(self, t: int) -> bool:
+        """Step t opened its block (it read Z_{t+1} as 1 on the states)."""
+        return self.block_of_step[t] != self.block[t + 1]
+
     def read(self, t: int) -> torch.Tensor:
         """Z_{t+1} as step t reads it (see the class docstring)."""
-        z = self.zhat(t + 1)
-        if self.block_of_step[t] != self.block[t + 1]:
-            return (z > 0).to(z.dtype)
-        return z
+        if self.opens(t):
+            y = self.yhat(t + 1)
+            return (y > 0).to(y.dtype)
+        return self.zhat(t + 1)
 
-    def read_padded(self, mdp, t: int) -> torch.Tensor:
-        """:meth:`read` zero-padded by ``mdp.pad_states`` (lattices and tables)."""
-        if self.block_of_step[t] != self.block[t + 1]:
-            z = self.zhat(t + 1)
-            return mdp.pad_states((z > 0).to(z.dtype))
-        return self.padded(t + 1)
+    def read_padded(self, mdp, t: int) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """:meth:`read` as (x, scale) with Z_{t+1} = scale x: x padded by ``mdp.pad_states``
+        (lattices and tables), scale (B,) or None for 1."""
+        if self.opens(t):
+            y = self.yhat(t + 1)
+            return mdp.pad_states((y > 0).to(y.dtype)), None
+        return self.padded(t + 1), self.inv_norm[t + 1]
 
 
 class PartitionPlan(SoftPlan):
@@ -433,9 +517,11 @@ class PartitionPlan(SoftPlan):
     def _own_values(self, t: int) -> torch.Tensor:
         z, mask = self.z, self.mdp.state_mask
         bshape = (self.mdp.batch_size, *([1] * len(self.mdp.state_shape)))
-        zt = z.zhat(t)
-        units = z.logscale[t].view(bshape).to(torch.float64) + z.offsets_of(t)
-        v = torch.log(zt.masked_fill(~mask, 1.0)) + units.to(zt.dtype)
+        yt = z.yhat(t)
+        # V_t = log Z_t + L_t + o = log Y_t + (L_t - log m_t) + o
+        scale = z.logscale[t] - torch.log(z.norm[t]).to(torch.float64)
+        units = scale.view(bshape) + z.recursion.offsets_view(z.offsets_of(t))
+        v = torch.log(yt.masked_fill(~mask, 1.0)) + units.to(yt.dtype)
         return v.masked_fill(~mask, 0.0)
 
     def _step_values(self, t: int) -> torch.Tensor:
@@ -447,7 +533,9 @@ class PartitionPlan(SoftPlan):
     def visitation(
         self, starts: Starts, per_action: bool = False, *, tol=1e-10, max_iter=100_000, compile=False
     ):
-        out = _visitation(self, starts, per_action, compile or self.compile)
+        use = self.compile if compile is False else ck.resolve(compile, self.mdp.state_mask.numel())
+        with torch.no_grad():
+            out = _visitation(self, starts, per_action, use)
         if self.fallback is not None:
             maps, sub = self.fallback.maps, self.fallback.plan
             sub_starts = select_starts(starts, maps, self.mdp.batch_size)
@@ -463,6 +551,15 @@ def move_weights(mdp: GridMDP, dtype: torch.dtype) -> torch.Tensor:
     if st.stay_weight is not None:
         w[0] = st.stay_weight
     return w
+
+
+def _flat(x: torch.Tensor, value: float | bool = 0.0) -> torch.Tensor:
+    """(..., H, W) -> (..., (H + 2)(W + 2)): zero-padded (or ``value``) by one cell, flattened:
+    the grid kernels' layout (a tensor of its own, not a view)."""
+    H, W = x.shape[-2:]
+    out = x.new_full((*x.shape[:-2], (H + 2) * (W + 2)), value)
+    out.view(*x.shape[:-2], H + 2, W + 2)[..., 1:-1, 1:-1].copy_(x)
+    return out
 
 
 def _interior(mdp: MDPLike, xp: torch.Tensor) -> torch.Tensor:
@@ -488,7 +585,7 @@ def plan(
     mdp: MDPLike,
     reward: torch.Tensor,
     horizon: int,
-    compile: bool = False,
+    compile: bool | str = False,
     *,
     memory_gb: float | None = None,
     probes: Probes | None = None,
@@ -499,7 +596,13 @@ def plan(
     weight stayed in the float range; ``plan`` is None when no map did. Values and visitations of
     maps with ``ok == False`` are not to be used (the caller replans them). ``memory_gb``: the
     budget for kept slices (None: keep all); ``probes``: V_t to record (``plan.probed``).
+    ``compile``: True, False or "auto" (:func:`deep_irl.planning.compiled.resolve`).
     """
+    with torch.no_grad():
+        return _plan(mdp, reward, horizon, compile, memory_gb, probes)
+
+
+def _plan(mdp, reward, horizon, compile, memory_gb, probes):
     R = _Recursion(mdp, reward, horizon, compile)
     B, T = R.B, horizon
     rec = _Record(
@@ -533,7 +636,7 @@ def plan(
     kept_offsets[0] = cur.o
     probe_fn, partial = _probe_recorder(R, probes)
     if probe_fn is not None:
-        probe_fn(T, R.interior(kept[T]), cur.o)
+        probe_fn(T, R.interior(kept[T]), cur.o, rec.norm[T])
     cur, ok = R.run(
         cur, 0, rec, slot, main=True, keep_offsets=keep_block, offsets=kept_offsets, probe=probe_fn
     )
@@ -546,81 +649,130 @@ def plan(
     if not bool(ok.any()):
         return None, ok
     z = ZState(rec, R, stride, kept, kept_offsets, cur.weights if stride is None else None)
-    out = PartitionPlan(mdp, reward, horizon, z, compile=compile)
+    out = PartitionPlan(mdp, reward, horizon, z, compile=R.compiled)
     if probes is not None:
         out.probes, out.probed = probes, partial + rec.logscale[probes.time, probes.batch]
     return out, ok
 
 
 def _probe_recorder(R: _Recursion, probes: Probes | None):
-    """(probe(t, z_t, o), values): log z_t + o at the probes of each step (L_t is added at the
-    end); probes on non-states read -inf (grid) or 0."""
+    """(probe(t, y_t, o, m_t), values): log Z_t + o = log y_t - log m_t + o at the probes of each
+    step (L_t is added at the end); probes on non-states read -inf (y_t is 0 there)."""
     if probes is None:
         return None, None
     partial = torch.full((len(probes),), float("-inf"), dtype=torch.float64, device=R.device)
     shape = R.mdp.state_shape
 
-    def probe(t: int, zt: torch.Tensor, o: torch.Tensor) -> None:
+    def probe(t: int, yt: torch.Tensor, o: torch.Tensor, m: torch.Tensor) -> None:
         idx = probes.at(t)
         if idx is None:
             return
         b, s = probes.batch[idx], probes.state[idx]
         where = (b, *torch.unravel_index(s, shape))
-        partial[idx] = torch.log(zt[where].to(torch.float64)) + o[where]
+        lz = torch.log(yt[where].to(torch.float64)) - torch.log(m[b].to(torch.float64))
+        partial[idx] = lz + R.offsets_view(o)[where]
 
     return probe, partial
 
 
 # ---------------------------------------------------------------------- the forward pass
+def _entering(starts: Starts) -> dict[int, torch.Tensor]:
+    """The start entries by the step they enter at (indices into ``starts``), sorted once."""
+    order = torch.argsort(starts.time, stable=True)
+    uniq, counts = torch.unique_consecutive(starts.time[order], return_counts=True)
+    ends = torch.cumsum(counts, 0).tolist()
+    return {int(t): order[a:b] for t, a, b in zip(uniq.tolist(), [0, *ends[:-1]], ends, strict=False)}
+
+
 def _visitation(plan: PartitionPlan, starts: Starts, per_action: bool, compile: bool) -> torch.Tensor:
     """Expected visitations for a partition-form plan (same result as the log-space pass).
 
     pi_t(a|s) = Z_{t+1}(next_a(s)) W_a(s) w(s) / (Z_t(s) m_t) (W_a: the edge weights of step t's
     block), so d_{t+1}(s') = Z_{t+1}(s') sum_{(s, a) -> s'} W_a(s) u(s) with u = d w / (Z_t m_t):
-    one weighted predecessor sum per step, no exp or log. Each segment starts from its own block's
-    weights; inside it the weights are renewed back block by block (E_old = E_new Z(s) / Z(s + m_a)).
-    The pass is linear in the start mass (signed masses are fine).
+    one weighted predecessor sum per step, no exp or log. On a grid the pass runs in
+    q_t = d_t / Y_t (Y_t = Z_t m_t, the stored slice): u = w q_t and q_{t+1} = p / m_{t+1} with p
+    the predecessor sum, so Y cancels and a step is one fused stencil that also adds
+    d_{t+1} = Y_{t+1} q_{t+1} to the total (:func:`grid_kernels.fwd_step`). Each segment starts
+    from its own block's weights; inside it the weights are renewed back block by block
+    (E_old = E_new Z(s) / Z(s + m_a)). The pass is linear in the start mass (signed masses are fine).
     """
     if not isinstance(plan.mdp, GridMDP):
         return _visitation_successors(plan, starts, per_action)
     mdp, z = plan.mdp, plan.z
-    w_live = z.w_live
-    bshape = (mdp.batch_size, *([1] * len(mdp.state_shape)))
-    dtype = plan.reward.dtype
-    moves = tuple(mdp.moves)
-    visit_step = gk.maybe_compiled(gk.z_visit_step, compile)
+    R = z.recursion
+    mode = "auto" if R.compile == "auto" else compile
+    steps = R.steps if compile == R.compiled else gk.GridSteps(R.moves, R.Wp, R.has_goals, compile, mode)
+    B, dtype, T, Wp = mdp.batch_size, plan.reward.dtype, plan.horizon, R.Wp
     H, W = mdp.state_shape
-    u_padded = torch.zeros((mdp.batch_size, H + 2, W + 2), dtype=dtype, device=mdp.device)
-    cur: dict = {"seg": None, "weights": None, "rev": None}
+    total = torch.zeros(R.slice_shape, dtype=dtype, device=mdp.device)
+    q = [torch.zeros_like(total) for _ in range(2)]
+    inv = [row.clone() for row in z.inv_norm]  # fresh (B,) tensors: one storage offset for the kernels
+    entering = _entering(starts)
+    flat_index = ((starts.state // W) + 1) * Wp + (starts.state % W) + 1
 
-    def step(t, d, need_next):
+    def inject(t: int, qt: torch.Tensor) -> None:
+        """d_t += the start mass entering at t: q_t += w / Y_t, total += w."""
+        idx = entering.get(t)
+        if idx is None:
+            return
+        b, i = starts.batch[idx], flat_index[idx]
+        w = starts.weight[idx].to(dtype)
+        y = R.flat(z.padded(t))[b, i]
+        total.index_put_((b, i), w, accumulate=True)
+        qt.index_put_((b, i), torch.where(y > 0, w / y, torch.zeros_like(w)), accumulate=True)
+
+    # the edge weights of step t's block: a segment's own, then walked back at each block boundary
+    cur: dict = {"seg": None, "E": None}
+    owned = [torch.zeros_like(R.base) for _ in range(2)]
+
+    def weights(t: int) -> torch.Tensor:
         seg = z.segment(t)
         if seg is not cur["seg"]:
-            cur["seg"], cur["weights"] = seg, seg.weights.clone()  # step t0's block
-            cur["rev"] = gk.reverse_weights(cur["weights"], moves)
+            cur["seg"], cur["E"] = seg, seg.weights  # step t0's block (read only)
         elif z.block_of_step[t] != z.block_of_step[t - 1]:
-            # Step t - 1 opened its block by absorbing zhat[t]: undo it (E_old = E_new Z(s) / Z(s + m_a)).
-            zt = z.zhat(t)
-            gk.renew_weights(cur["weights"], _inverse(zt), zt, moves)
-            cur["rev"] = gk.reverse_weights(cur["weights"], moves)
-        weights, rev = cur["weights"], cur["rev"]
-        norm = z.norm[t].view(bshape)
-        z_t, z_next = z.zhat(t), z.read(t)
-        if not per_action:
-            return visit_step(d, z_t, z_next, w_live, norm, moves, rev, u_padded), None
-        u = d * w_live / torch.where(z_t > 0, z_t * norm, torch.ones_like(z_t))
-        # (B, A, *state): Z_{t+1} of each move's target times its edge weight
-        zp = F.pad(z_next, (1, 1, 1, 1))
-        nxt = torch.stack([zp[:, 1 + dr : 1 + dr + H, 1 + dc : 1 + dc + W] for dr, dc in moves], 1)
-        w_sa = weights.transpose(0, 1).clone()
-        w_sa[:, 0] = mdp.state_mask.to(dtype)  # per action: stay itself has weight 1
-        nxt = nxt * w_sa
-        if mdp.invalid == "stay":  # an invalid action stays put: Z_{t+1}(s), weight 1
-            nxt = torch.where(mdp.valid, nxt, z_next.unsqueeze(1) * mdp.state_mask.unsqueeze(1))
-        d_next = visit_step(d, z_t, z_next, w_live, norm, moves, rev, u_padded) if need_next else None
-        return d_next, u.unsqueeze(1) * nxt
+            # Step t - 1 opened its block by absorbing Z_t: undo it (E_old = E_new Z(s) / Z(s + m_a)).
+            dst = owned[1] if cur["E"] is owned[0] else owned[0]
+            steps.renew_back(cur["E"], R.flat(z.padded(t)), dst)
+            cur["E"] = dst
+        return cur["E"]
 
-    return forward(mdp, starts, dtype, plan.horizon, step, per_action=per_action)
+    sa = None
+    if per_action:
+        sa = torch.zeros((B, mdp.n_actions, H, W), dtype=dtype, device=mdp.device)
+    now = 0
+    inject(0, q[0])
+    for t in range(T):
+        last = t == T - 1
+        if last and not per_action:
+            break
+        E = weights(t)
+        if per_action:
+            sa.add_(_grid_action_mass(plan, R, t, q[now], E))
+            if last:
+                break
+        yn = R.flat(z.padded(t + 1))
+        steps.fwd_step(q[now], E, yn, inv[t + 1], q[1 - now], total, z.opens(t))
+        now = 1 - now
+        inject(t + 1, q[now])
+    return sa if per_action else R.interior(total)
+
+
+def _grid_action_mass(plan: PartitionPlan, R: _Recursion, t: int, q: torch.Tensor, E: torch.Tensor):
+    """d_t(s) pi_t(a|s) as (B, A, H, W) from q_t = d_t / Y_t: q(s) E_a(s) Z_{t+1}(s + m_a) (the
+    edge weights carry w(s)), where the stay action itself has weight w(s) (its edge weight
+    counts the invalid actions too) and (``invalid="stay"``) an invalid action stays put."""
+    mdp, z = plan.mdp, plan.z
+    H, W = mdp.state_shape
+    qi = R.interior(q)
+    z_next = z.read(t)
+    zp = F.pad(z_next, (1, 1, 1, 1))
+    nxt = torch.stack([zp[:, 1 + dr : 1 + dr + H, 1 + dc : 1 + dc + W] for dr, dc in mdp.moves], 1)
+    mass = nxt * R.interior(E).transpose(0, 1) * qi.unsqueeze(1)
+    stay = qi * R.w_live * z_next * mdp.state_mask  # one action's worth of staying put
+    mass[:, 0] = stay
+    if mdp.invalid == "stay":  # an invalid action stays put: Z_{t+1}(s), weight w(s)
+        mass = torch.where(mdp.valid, mass, stay.unsqueeze(1))
+    return mass
 
 
 def _visitation_successors(plan: PartitionPlan, starts: Starts, per_action: bool) -> torch.Tensor:
@@ -664,15 +816,18 @@ def _visitation_successors(plan: PartitionPlan, starts: Starts, per_action: bool
             if per_action:
                 flush()
             # Step t - 1 opened block block_of_step[t - 1] by absorbing zhat[t]: undo it.
-            zt = z.zhat(t)
-            _interior(mdp, inv).copy_(_inverse(zt))
-            mdp.scale_by_successor(cur["weights"], inv, zt, padded=True)
+            yt = z.yhat(t)
+            _interior(mdp, inv).copy_(_inverse(yt))
+            mdp.scale_by_successor(cur["weights"], inv, yt, padded=True)
         weights = cur["weights"]
-        z_next = z.read_padded(mdp, t)
-        # u = d w / (Z_t m_t) (Z_t is 1 off the states, where d is 0)
-        u = torch.div(d, z.zhat(t), out=ubuf).div_(z.norm[t].view(bshape))
+        z_next, scale = z.read_padded(mdp, t)
+        # u = d w / (Z_t m_t) = d w / Y_t (Y_t is 0 off the states, where d is 0)
+        yt = z.yhat(t)
+        u = torch.div(d, yt.clamp_min(torch.finfo(dtype).tiny), out=ubuf)
         if state_reward:
             u.mul_(w_live)  # (state-action rewards: terminal states already have no weights)
+        if scale is not None:
+            u.mul_(scale.view(bshape))  # Z_{t+1} = scale * z_next: fold the scale into u
         if per_action:
             mdp.accumulate_successor(cur["acc"], u, z_next, padded=True)
             if t == plan.horizon - 1:

@@ -48,7 +48,7 @@ def soft_value_iteration(
     tol: float = 1e-8,
     max_iter: int = 100_000,
     method: Method = "auto",
-    compile: bool = False,
+    compile: bool | str = False,
     reach_goal: bool = False,
     memory_gb: float | None = None,
     probes: Probes | None = None,
@@ -68,8 +68,10 @@ def soft_value_iteration(
             rescaled partition-function form; deterministic finite-horizon MDPs with gamma = 1,
             state rewards on grids, any reward on lattices; maps out of float range replanned alone) or ``"auto"`` (partition when it
             applies and no gradient is being recorded, else log).
-        compile: run the per-step kernels through ``torch.compile`` (worth it for large maps;
-            the first call per shape pays a warm-up of seconds).
+        compile: ``True``: the fused step kernels through ``torch.compile`` (one warm-up per
+            process: dynamic shapes, no recompilation per map); ``"auto"``: compiled where a
+            step has at least :data:`~deep_irl.planning.compiled.AUTO_MIN_CELLS` cells over the
+            batch, eager below; ``False``: eager (:mod:`deep_irl.planning.compiled`).
         reach_goal: finite horizon only: trajectories must reach a terminal state by step T - 1
             (V_T = -inf instead of 0), i.e. the MaxEnt distribution over goal-reaching paths of
             goal-directed navigation (Ziebart et al. 2008). Needs terminal states.

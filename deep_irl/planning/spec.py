@@ -14,7 +14,8 @@ What is planned (the MaxEnt distribution the demonstrations are scored under):
 How it is computed (the same plan either way):
 
 * ``method``: ``"auto"``, ``"log"`` or ``"partition"`` (:func:`soft_value_iteration`);
-* ``compile``: the per-step kernels through ``torch.compile``;
+* ``compile``: ``True``, ``False`` or ``"auto"``: the fused step kernels through ``torch.compile``
+  (``"auto"``: where a step is large enough to pay, :mod:`~deep_irl.planning.compiled`);
 * ``memory_gb``: the budget (GiB) for the recursion's kept slices; a plan that would need more
   keeps checkpoints and recomputes segments in its forward pass (:mod:`~deep_irl.planning.checkpoints`;
   null: keep every slice).
@@ -61,7 +62,7 @@ class PlannerSpec:
     align: str = "end"
     horizon_factor: float = 1.0
     method: str = "auto"
-    compile: bool = False
+    compile: bool | str = False
     memory_gb: float | None = DEFAULT_MEMORY_GB
 
     def __post_init__(self) -> None:
@@ -81,9 +82,10 @@ class PlannerSpec:
         elif g is not None and not (_is_number(g) and 0.0 < float(g) <= 1.0):
             raise PlannerSpecError("gamma", g, "a number in (0, 1], or null (1.0) with a finite horizon")
         object.__setattr__(self, "gamma", 1.0 if g is None else float(g))
-        for name in ("reach_goal", "compile"):
-            if not isinstance(getattr(self, name), bool):
-                raise PlannerSpecError(name, getattr(self, name), "true or false")
+        if not isinstance(self.reach_goal, bool):
+            raise PlannerSpecError("reach_goal", self.reach_goal, "true or false")
+        if not (isinstance(self.compile, bool) or self.compile == "auto"):
+            raise PlannerSpecError("compile", self.compile, "true, false or auto")
         if self.reach_goal and h is None:
             raise PlannerSpecError("reach_goal", True, "false with a discounted plan (horizon null)")
         if self.align not in ALIGNS:
