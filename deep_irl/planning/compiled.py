@@ -5,9 +5,10 @@ The ``compile`` setting (``soft_value_iteration(compile=...)``, ``PlannerSpec.co
 
 * ``False``: eager, every kernel an op-by-op torch function (what the planner always did);
 * ``True``: the fused step kernels compiled with inductor (C++ on a CPU, Triton on a GPU);
-* ``"auto"`` (the default): compiled where it pays, i.e. for problems of at least
-  :data:`AUTO_MIN_CELLS` cells (states over the batch) per step on the fused paths (grids and pose
-  lattices in the partition form), eager below that and everywhere else (log space, tables).
+* ``"auto"`` (the default of ``planner.compile`` and ``PlannerSpec``): compiled where it pays,
+  i.e. for problems of at least :data:`AUTO_MIN_CELLS` cells (states over the batch) per step on
+  the fused paths (grids in the partition form), eager below that and everywhere else (log space,
+  tables, pose lattices).
   A small map's step is a few dozen microseconds of op dispatch either way, and the compiler's
   warm-up (docs/planner.md) would never be paid back there.
 
@@ -32,9 +33,11 @@ from collections.abc import Callable
 import torch
 
 #: Smallest problem (states over the batch, B K H W on a lattice) that ``compile="auto"``
-#: compiles. Measured on this project's 2-core CPU (docs/planner.md, "Fused kernels"): below it
-#: an eager step is dispatch-bound and the compiled one not faster by enough to repay the warm-up
-#: in a training run's first steps; above it the compiled step is 2-5x faster.
+#: compiles. Measured on this project's 2-core CPU (docs/planner.md, "The stencil floor and the
+#: fused step kernels"): at 262,144 cells per step (N = 128, B = 16) the compiled planner is
+#: 1.9-2.6x faster than eager, about 0.6 s saved per call of 512 steps, so its 23-29 s warm-up
+#: is repaid after some 40 calls; at a quarter of that size (this threshold) after some 160, i.e.
+#: within a training run's first few hundred steps. Smaller problems stay eager.
 AUTO_MIN_CELLS = 1 << 16
 
 COMPILE_MODES = (True, False, "auto")
@@ -96,7 +99,7 @@ def kernel(pair: tuple[Callable, Callable], key: tuple, use_compiled: bool, mode
             _BROKEN.append(f"{type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''}")
             warnings.warn(
                 f"the planner's fused kernels could not be compiled ({_BROKEN[0]}); running eager "
-                "(set planner.compile=false to skip the attempt)",
+                "(compile=False skips the attempt)",
                 RuntimeWarning,
                 stacklevel=2,
             )

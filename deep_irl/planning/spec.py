@@ -62,7 +62,7 @@ class PlannerSpec:
     align: str = "end"
     horizon_factor: float = 1.0
     method: str = "auto"
-    compile: bool | str = False
+    compile: bool | str = "auto"
     memory_gb: float | None = DEFAULT_MEMORY_GB
 
     def __post_init__(self) -> None:
