@@ -16,9 +16,10 @@ install: $(BIN)/python
 demo: install
 	$(BIN)/deep-irl-train
 
-# The test suite (what CI runs).
+# The test suite (what CI runs), one worker per core; the two tests that use the installed wheel
+# share one worker (--dist loadgroup), which builds it once.
 test: install
-	$(BIN)/python -m pytest
+	$(BIN)/python -m pytest -n auto --dist loadgroup
 
 # The planner benchmark (minutes; see docs/planner.md).
 bench: install

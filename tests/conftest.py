@@ -14,6 +14,9 @@ from deep_irl.testing.shell import sh
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "scripts"))
 
+if os.environ.get("PYTEST_XDIST_WORKER"):  # one torch thread per test worker (a worker per core)
+    torch.set_num_threads(1)
+
 settings.register_profile("ci", max_examples=25, deadline=None, derandomize=True)
 settings.load_profile("ci")
 

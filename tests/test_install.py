@@ -13,6 +13,7 @@ from deep_irl.testing.shell import sh
 
 
 @pytest.mark.slow
+@pytest.mark.xdist_group("wheel")  # one worker builds the wheel, once
 def test_wheel_in_a_fresh_venv_runs_every_command_from_the_users_folder(installed, tmp_path):
     names = zipfile.ZipFile(installed.wheel).namelist()
     assert "deep_irl/conf/train.yaml" in names and "deep_irl/datasets/navigation.npz" in names

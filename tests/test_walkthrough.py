@@ -85,6 +85,7 @@ def _robot_files(user):
 
 
 @pytest.mark.slow
+@pytest.mark.xdist_group("wheel")  # one worker builds the wheel, once
 def test_from_a_robots_files_to_a_cost_map_and_a_plan_by_commands_only(installed, tmp_path):
     bin_ = installed.bin
     user = tmp_path / "my robot"
