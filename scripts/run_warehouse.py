@@ -8,8 +8,8 @@ The expert is deep_irl.data.worlds.map_expert's (clearance and free-space width,
 there): 20 training, 20 validation and 20 test paths between ends 2-6 m apart, of at most 400
 cells (12 m). Training: the default experiment's model and planner (a per-cell MLP with a
 negative output; ``--mode windows``: reach_goal, each path planned over 1.5 its length, on a
-window of its bounding box + 64 cells; ``--mode whole``: the whole map, no goals, horizon = the
-longest path) with the likelihood objective (deep_irl.planning.likelihood: no graph through the
+window of its bounding box + --margin cells (16), --batch (4) paths per step; ``--mode whole``:
+the whole map, no goals, horizon = the longest path) with the likelihood objective (deep_irl.planning.likelihood: no graph through the
 planner), 100 steps, one thread, in a child process whose peak resident memory is recorded.
 Held out, on the whole map: for every test path, the least-cost path the learned cost plans
 between its ends (Dijkstra), its true cost against the expert's (success: within 10%) and its
@@ -32,10 +32,10 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-MARGIN = 64
+MARGIN = 16
 
 
-def build_dataset(map_yaml: str, out: Path, seed: int, windows: bool) -> Path:
+def build_dataset(map_yaml: str, out: Path, seed: int, windows: bool, margin: int = MARGIN) -> Path:
     from deep_irl.data.worlds.map_expert import map_expert_dataset
     from deep_irl.io.ros_map import load_ros_map
 
@@ -48,7 +48,7 @@ def build_dataset(map_yaml: str, out: Path, seed: int, windows: bool) -> Path:
             min_m=2.0,
             max_m=6.0,
             max_states=400,
-            margin=MARGIN if windows else None,
+            margin=margin if windows else None,
         )
         ds.save(out)
         print(
@@ -58,7 +58,15 @@ def build_dataset(map_yaml: str, out: Path, seed: int, windows: bool) -> Path:
     return out
 
 
-def train(data: Path, run_dir: Path, steps: int, windows: bool, compile_: str = "auto") -> dict:
+def train(
+    data: Path,
+    run_dir: Path,
+    steps: int,
+    windows: bool,
+    compile_: str = "auto",
+    batch: int = 4,
+    resume: bool = False,
+) -> dict:
     overrides = [
         f"planner.compile={compile_}",
         f"data.path={data}",
@@ -74,10 +82,12 @@ def train(data: Path, run_dir: Path, steps: int, windows: bool, compile_: str = 
         "trainer.threads=1",
         "logger.enabled=false",
         f"hydra.run.dir={run_dir}",
-        "overwrite=true",
+        "trainer.resume=true" if resume else "overwrite=true",
     ]
     if windows:
-        overrides += ["trainer.batch_maps=8"]
+        # eval_paths=false: the held-out paths are judged below, on the whole map by Dijkstra (with
+        # the trainer's own path metrics, its final evaluation on the whole map was killed at 24 GB).
+        overrides += [f"trainer.batch_maps={batch}", "trainer.eval_paths=false"]
     else:
         overrides += ["planner.reach_goal=false", "planner.horizon_factor=1.0", "trainer.batch_maps=1"]
         overrides += ["trainer.eval_paths=false"]
@@ -181,6 +191,9 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--mode", choices=["windows", "whole"], default="windows")
     ap.add_argument("--steps", type=int, default=100)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--resume", action="store_true", help="continue the run from its last checkpoint")
+    ap.add_argument("--margin", type=int, default=MARGIN, help="windows: cells around each path")
+    ap.add_argument("--batch", type=int, default=4, help="windows: paths per training step")
     ap.add_argument("--compile", default="auto", choices=["auto", "true", "false"], help="planner.compile")
     ap.add_argument("--out", default=str(ROOT / "outputs" / "warehouse"))
     ap.add_argument("--json", default=str(ROOT / "docs" / "results" / "warehouse.json"))
@@ -189,10 +202,10 @@ def main(argv: list[str] | None = None) -> None:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     windows = args.mode == "windows"
-    name = f"warehouse_expert_{'win' if windows else 'whole'}_s{args.seed}.npz"
-    data = build_dataset(args.map, out / name, args.seed, windows)
+    name = f"warehouse_expert_{f'win{args.margin}' if windows else 'whole'}_s{args.seed}.npz"
+    data = build_dataset(args.map, out / name, args.seed, windows, args.margin)
     run_dir = out / f"run_{args.mode}"
-    run = train(data, run_dir, args.steps, windows, args.compile)
+    run = train(data, run_dir, args.steps, windows, args.compile, args.batch, args.resume)
     held = judge(args.map, run_dir)
     learned, passable, ros = held.pop("_maps")
     if windows:

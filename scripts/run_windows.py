@@ -56,6 +56,7 @@ def train(data: Path, run: Path, seed: int, steps: int, margin: int | None) -> d
             "trainer.image_every=0",
             "trainer.checkpoint_every=0",
             "trainer.threads=1",
+            "planner.compile=false",  # eager: both modes on the same kernels (the whole maps would compile under auto)
             "logger.enabled=false",
             f"hydra.run.dir={run}",
             "overwrite=true",
