@@ -5,7 +5,7 @@ horizon: demos     # demos: finite, T = longest demonstration of the batch (each
                    # an int T; or null: discounted with gamma < 1
 gamma: null        # null: 1.0 with a finite horizon
 method: auto       # auto | log | partition
-compile: auto      # auto / true / false: the fused step kernels through torch.compile (auto: maps of >= 65536 cells per batch; a warm-up of ~40 s once per process)
+compile: auto      # auto / true / false: the fused step kernels through torch.compile (auto: maps of >= 65536 cells per batch; a warm-up of 20-70 s once per process)
 memory_gb: 4       # budget for the recursion's kept slices; beyond it the plan keeps checkpoints and
                    # recomputes segments (memory ~ sqrt(T); docs/planner.md). null: keep every slice
 horizon_factor: 1.0  # with horizon=demos: plan each demonstration of L states over ceil(factor * L) steps
