@@ -32,7 +32,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import subprocess
 import sys
 import time
 
@@ -42,7 +41,7 @@ import torch
 HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, HERE)
 
-from bench_planner import _peak_mb, _reset_peak, _rss_mb, machine_limits  # noqa: E402
+from bench_planner import _peak_mb, _reset_peak, _rss_mb, machine_limits, worker_process  # noqa: E402
 
 
 def load_map(case: dict):
@@ -157,13 +156,7 @@ def _worker(case: dict) -> dict:
     env = {**os.environ, "MALLOC_MMAP_THRESHOLD_": "65536", "OMP_NUM_THREADS": str(case["threads"])}
     if case.get("src"):
         env["PYTHONPATH"] = case["src"]
-    res = subprocess.run(
-        [sys.executable, os.path.abspath(__file__), "--worker", json.dumps(case)],
-        capture_output=True,
-        text=True,
-        cwd=os.path.dirname(HERE),
-        env=env,
-    )
+    res = worker_process(__file__, case, env)
     if res.returncode != 0:
         return {
             **case,

@@ -250,14 +250,20 @@ def exp_bound_seconds(n: int, batch: int, horizon: int, limits: dict, n_actions:
     return 2 * n_actions * batch * n * n * horizon / limits["exp_per_s"]
 
 
-def _worker(case: dict, env: dict | None = None) -> dict:
-    res = subprocess.run(
-        [sys.executable, os.path.abspath(__file__), "--worker", json.dumps(case)],
+def worker_process(script: str, case: dict, env: dict | None = None) -> subprocess.CompletedProcess:
+    """Run ``script --worker <case as JSON>`` in a fresh process from the repository root (every
+    benchmark case gets its own process: no warm caches, its own peak memory)."""
+    return subprocess.run(
+        [sys.executable, os.path.abspath(script), "--worker", json.dumps(case)],
         capture_output=True,
         text=True,
         cwd=os.path.dirname(HERE),
         env=env,
     )
+
+
+def _worker(case: dict, env: dict | None = None) -> dict:
+    res = worker_process(__file__, case, env)
     if res.returncode != 0:
         raise RuntimeError(res.stderr[-2000:])
     return json.loads(res.stdout.strip().splitlines()[-1])

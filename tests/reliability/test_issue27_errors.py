@@ -18,7 +18,6 @@ from deep_irl.app.commands import EXIT_BAD_INPUT, EXIT_DIVERGED, USER_ERRORS
 from deep_irl.app.config import TRAIN_RULES, ConfigError, check_config
 from deep_irl.data import Problem
 from deep_irl.export.loader import ModelFileError, load_reward_model
-from deep_irl.export.onnx_model import export_model
 from deep_irl.files import DiskFullError, atomic_write
 from deep_irl.io.ros_map import RosMapError, load_ros_map
 from deep_irl.mdp import GridMDP
@@ -112,17 +111,6 @@ def test_row3_a_batch_of_no_maps_plans_to_an_empty_result_discounted():
 
 
 # ---------------------------------------------------------------------- rows 4 and 5
-@pytest.fixture(scope="module")
-def exported(tmp_path_factory):
-    """A tiny model exported with its card (channels road, grass, dist)."""
-    ds = tiny_grid()
-    model = CellMLP(3, hidden=4, depth=1, output="negative")
-    model.fit_normalization(ds.feature_tensor(), ds.mdp().state_mask)
-    out = tmp_path_factory.mktemp("export")
-    export_model(model, ds, out)
-    return out
-
-
 @pytest.mark.parametrize("edit", ["channels", "channels and names"])
 def test_row4_a_card_that_disagrees_with_its_graph_is_a_damaged_export(exported, tmp_path, edit):
     model = onnx.load(str(exported / "reward.onnx"))

@@ -14,22 +14,10 @@ from PIL import Image
 from deep_irl.app.common import load_trained
 from deep_irl.app.config import ConfigError
 from deep_irl.export.loader import FeatureMismatchError, ModelFileError, ModelOutputError, load_reward_model
-from deep_irl.export.onnx_model import export_model
 from deep_irl.io.ros_map import RosMapError, read_image_quanta
 from deep_irl.rewards import CellMLP
-from deep_irl.testing.faults import file_hashes, tiny_grid, train_command, truncate_file
+from deep_irl.testing.faults import file_hashes, train_command, truncate_file
 from deep_irl.training.checkpoint import CheckpointError, save_checkpoint
-
-
-@pytest.fixture(scope="module")
-def exported(tmp_path_factory):
-    """A tiny model exported with its card (channels road, grass, dist)."""
-    ds = tiny_grid()
-    model = CellMLP(3, hidden=4, depth=1, output="negative")
-    model.fit_normalization(ds.feature_tensor(), ds.mdp().state_mask)
-    out = tmp_path_factory.mktemp("export")
-    export_model(model, ds, out)
-    return out
 
 
 def damaged_checkpoints(run_dir, tmp_path):
