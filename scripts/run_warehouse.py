@@ -85,8 +85,8 @@ def train(
         "trainer.resume=true" if resume else "overwrite=true",
     ]
     if windows:
-        # eval_paths=false: the held-out paths are judged below, on the whole map by Dijkstra (with
-        # the trainer's own path metrics, its final evaluation on the whole map was killed at 24 GB).
+        # eval_paths=false: held-out paths are planned once, in the trainer's final evaluation (on
+        # the windows) and below on the whole map.
         overrides += [f"trainer.batch_maps={batch}", "trainer.eval_paths=false"]
     else:
         overrides += ["planner.reach_goal=false", "planner.horizon_factor=1.0", "trainer.batch_maps=1"]

@@ -8,8 +8,8 @@ import pytest
 import torch
 
 from deep_irl.mdp import GridMDP, StateLatticeMDP, TabularMDP, generate_primitives
-from deep_irl.planning import Starts, maxent_loss, soft_value_iteration
-from deep_irl.planning.checkpoints import GIB, checkpoint_stride, segments
+from deep_irl.planning import Starts, greedy_paths, maxent_loss, soft_value_iteration, value_iteration
+from deep_irl.planning.checkpoints import GIB, MemoryBudgetWarning, checkpoint_stride, segments
 from deep_irl.planning.starts import Probes
 from deep_irl.testing import random_grid, random_lattice
 
@@ -145,3 +145,55 @@ def test_the_stride_follows_the_budget():
     spans = segments(2048, k)
     assert spans[0][0] == 0 and spans[-1][1] == 2048
     assert all(a[1] == b[0] for a, b in zip(spans, spans[1:], strict=False))
+
+
+def _stored_rollouts(mdp, reward, batch, starts, steps):
+    """The reference: the stored plan of value_iteration, rolled out step by step."""
+    B, S = mdp.batch_size, mdp.n_states
+    T = int(steps.max())
+    plan = value_iteration(mdp, reward, horizon=T, reach_goal=True)
+    greedy, values = plan.greedy.reshape(T, B, S), plan.values.reshape(T + 1, B, S)
+    term = mdp.terminal.reshape(B, S)
+    out, reached = [], []
+    for i in range(len(starts)):
+        b, s, t = int(batch[i]), int(starts[i]), T - int(steps[i])
+        ok = bool(torch.isfinite(values[t, b, s]))
+        path = [s]
+        while ok and not bool(term[b, s]) and t < T:
+            a = int(greedy[t, b, s])
+            s = int(mdp.successors_at(torch.tensor([b]), torch.tensor([s]))[0][0, a, 0])
+            path.append(s)
+            t += 1
+        out.append(path)
+        reached.append(ok and bool(term[b, s]))
+    return out, reached
+
+
+@pytest.mark.filterwarnings("ignore", category=MemoryBudgetWarning)  # the tiny budget
+@pytest.mark.parametrize("seed", [0, 1, 2])
+@pytest.mark.parametrize("memory_gb", [None, 1e-7])
+def test_greedy_paths_match_the_stored_plan(seed, memory_gb):
+    # Checkpoints every few steps (a budget of ~100 bytes) or one segment: the same rollouts as
+    # reading the whole stored plan, for walkers entering the plan at different steps.
+    g = torch.Generator().manual_seed(seed)
+    B, H, W = 2, 7, 8
+    passable = torch.rand(B, H, W, generator=g) > 0.2
+    goals = torch.zeros(B, H, W, dtype=torch.bool)
+    goals[:, H - 1, W - 1] = passable[:, H - 1, W - 1] = True
+    mdp = GridMDP(passable, 8, goals=goals)
+    reward = -torch.rand(B, H, W, generator=g, dtype=torch.float64) * 3 - 0.1
+    free = [torch.nonzero(passable[b].flatten()).flatten() for b in range(B)]
+    batch = torch.tensor([0, 0, 1, 1, 1, 0])
+    starts = torch.stack(
+        [free[int(b)][torch.randint(len(free[int(b)]), (1,), generator=g)][0] for b in batch]
+    )
+    steps = torch.tensor([2, 5, 9, 13, 17, 20])
+    positions, reached = greedy_paths(mdp, reward, batch, starts, steps, reach_goal=True, memory_gb=memory_gb)
+    want, want_reached = _stored_rollouts(mdp, reward, batch, starts, steps)
+    T = int(steps.max())
+    if memory_gb is not None:
+        assert len(segments(T, checkpoint_stride(T, B * H * W, 8.0 * B * H * W, memory_gb))) > 1
+    assert reached.tolist() == want_reached
+    for i, path in enumerate(want):
+        got = positions[i, T - int(steps[i]) :].tolist()
+        assert got[: len(path)] == path and set(got[len(path) :]) <= {path[-1]}

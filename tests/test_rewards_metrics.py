@@ -13,7 +13,7 @@ from deep_irl.eval.metrics import (
     visitation_l1,
 )
 from deep_irl.mdp import GridMDP
-from deep_irl.planning import Trajectories, demo_log_likelihood
+from deep_irl.planning import Trajectories, demo_log_likelihood, greedy_paths
 from deep_irl.rewards import CellMLP, ConvReward, LinearReward
 
 
@@ -148,3 +148,47 @@ def test_planned_paths_and_demo_nll():
     # Out of reach within the horizon: not reached.
     ((_, reached),) = planned_paths(mdp, reward, demos, search_factor=0.4)
     assert not reached
+
+
+def _trimmed(p: torch.Tensor) -> torch.Tensor:
+    """A rollout's states up to where it stopped (its last state once, not repeated)."""
+    moved = torch.nonzero(p != p[-1])
+    return p[: int(moved.max()) + 2] if len(moved) else p[:1]
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2, 3])
+def test_planned_paths_by_dijkstra_are_the_bounded_hard_plan(seed):
+    # Rewards nowhere positive: Dijkstra's path (where it fits the steps) costs what value
+    # iteration's bounded plan costs, and reaches a goal exactly when that plan does; the short
+    # search factor leaves some paths to value iteration and some goals out of reach.
+    g = torch.Generator().manual_seed(seed)
+    B, H, W = 3, 9, 10
+    passable = torch.rand(B, H, W, generator=g) > 0.25
+    goals = torch.zeros(B, H, W, dtype=torch.bool)
+    goals[:, 0, W - 1] = goals[:, H - 1, 0] = True
+    passable |= goals
+    mdp = GridMDP(passable, 8, goals=goals)
+    reward = -torch.rand(B, H, W, generator=g, dtype=torch.float64) * 2
+    reward[:, 4, :] = 0.0  # zero-cost cells: ties and free stays
+    paths, maps = [], []
+    for b in range(B):
+        free = torch.nonzero(passable[b].flatten()).flatten()
+        for j in torch.randint(len(free), (4,), generator=g).tolist():
+            paths.append([int(free[j])] * int(torch.randint(2, 12, (1,), generator=g)))
+            maps.append(b)  # only a demonstration's start and length matter here
+    demos = Trajectories.from_lists(paths, batch=maps)
+    missed = 0
+    for factor in (2.0, 0.7):
+        planned = planned_paths(mdp, reward, demos, search_factor=factor)
+        steps = torch.ceil(demos.lengths.double() * factor).long().clamp(min=2)
+        ref, ref_reached = greedy_paths(mdp, reward, demos.batch, demos.states[:, 0], steps, reach_goal=True)
+        assert [ok for _, ok in planned] == ref_reached.tolist()
+        T = int(steps.max())
+        for i, ((cells, ok), b) in enumerate(zip(planned, maps, strict=True)):
+            missed += not ok
+            if ok:
+                want = _trimmed(ref[i, T - int(steps[i]) :])
+                assert len(cells) <= int(steps[i])
+                got_cost = float(reward[b][cells[:, 0], cells[:, 1]].sum())
+                assert abs(got_cost - float(reward[b].flatten()[want].sum())) < 1e-9
+    assert missed > 0

@@ -2,7 +2,7 @@ algorithm: maxent     # maxent (Deep MaxEnt IRL) | apprenticeship (Abbeel & Ng 2
 steps: 300            # optimiser steps (maxent)
 batch_maps: 16        # maps per step
 eval_every: 100       # validation metrics every N steps (and at the end)
-eval_paths: false     # also plan paths (success / MHD) at intermediate evaluations
+eval_paths: false     # also plan paths (success / MHD) at every validation; the final evaluation always does
 eval_train: true      # report training-set metrics at the end
 eval_batch_maps: 32
 log_every: 25         # progress line every N steps

@@ -282,7 +282,9 @@ def _run_locked(cfg: DictConfig, planner, run_dir: Path, overrides: Sequence[str
             log.info("step 0: val/nll %.4g (the untrained model)", best["untrained_val_nll"])
 
         def validate(net, at_step: int, final: bool) -> dict:
-            return evaluate_on(net, val_p, final or bool(tcfg.eval_paths))
+            # Paths only with trainer.eval_paths: the final evaluation below plans them once, for
+            # the reported model, after the last checkpoint is written.
+            return evaluate_on(net, val_p, bool(tcfg.eval_paths))
 
         def on_best(at_step: int, nll: float) -> None:
             best.update({"step": at_step, "val/nll": nll})

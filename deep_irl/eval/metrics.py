@@ -20,10 +20,14 @@ from deep_irl.mdp import GridMDP
 from deep_irl.planning import (
     Trajectories,
     demo_log_likelihood,
+    greedy_paths,
     policy_evaluation,
     value_iteration,
 )
+from deep_irl.planning.bellman import is_state_reward, normalize_reward
+from deep_irl.planning.checkpoints import DEFAULT_MEMORY_GB
 from deep_irl.planning.likelihood import finite_log_likelihood
+from deep_irl.planning.search import least_cost_to_goal, mdp_graph
 from deep_irl.planning.soft_vi import MDPLike
 
 
@@ -81,47 +85,57 @@ def modified_hausdorff(a: np.ndarray, b: np.ndarray) -> float:
 
 @torch.no_grad()
 def planned_paths(
-    mdp: MDPLike, reward: torch.Tensor, demos: Trajectories, search_factor: float = 2.0
+    mdp: MDPLike,
+    reward: torch.Tensor,
+    demos: Trajectories,
+    search_factor: float = 2.0,
+    memory_gb: float | None = DEFAULT_MEMORY_GB,
 ) -> list[tuple[np.ndarray, bool]]:
     """For each demonstration on a goal map: the path the reward plans from its start to the goal.
 
-    The planner is hard value iteration with the goals terminal and ``reach_goal`` (the best
-    path that reaches a goal within ceil(search_factor * L) steps, L the demonstration's length),
-    rolled out greedily. Deterministic grids only. Returns ((cells (L', 2), reached) per
-    demonstration, in order); ``reached`` is False when no path reaches the goal in time.
+    The plan is the best path that reaches a goal within ceil(search_factor * L) states, L the
+    demonstration's length: hard value iteration with the goals terminal and ``reach_goal``,
+    rolled out greedily (:func:`~deep_irl.planning.greedy_paths`, memory within ``memory_gb``).
+    Where the reward is nowhere positive, Dijkstra's least-cost path to the nearest goal
+    (:func:`~deep_irl.planning.search.least_cost_to_goal`) is that plan whenever it fits the
+    steps (no shorter path is cheaper), found in seconds on a 10^6-cell map; only a path that
+    does not fit goes to value iteration. Between paths of equal cost the two may choose
+    differently. Deterministic grids only. Returns ((cells (L', 2), reached) per demonstration,
+    in order); ``reached`` is False when no path reaches the goal in time.
     """
     if not isinstance(mdp, GridMDP) or not mdp.deterministic:
         raise ValueError("planned_paths needs a deterministic GridMDP")
-    B, (H, W) = mdp.batch_size, mdp.state_shape
-    S, A = H * W, mdp.n_actions
+    B, W = mdp.batch_size, mdp.state_shape[-1]
     steps = torch.ceil(demos.lengths.double() * search_factor).long().clamp(min=2)
-    T = int(steps.max())
-    plan = value_iteration(mdp, reward.double(), horizon=T, reach_goal=True)
-    greedy = plan.greedy.reshape(T, B, S)
-    cells = torch.arange(S, device=mdp.device).repeat(B)
-    maps = torch.arange(B, device=mdp.device).repeat_interleave(S)
-    nxt = mdp.successors_at(maps, cells)[0][..., 0].reshape(B, S, A)  # deterministic targets
-    term = mdp.terminal.reshape(B, S)
-    b, s = demos.batch, demos.states[:, 0].clone()
-    t = T - steps
-    ok = torch.isfinite(plan.values.reshape(T + 1, B, S)[t, b, s])
-    path = [s.clone()]
-    done = term[b, s] | ~ok
-    for _ in range(T):
-        if bool(done.all()):
-            break
-        a = greedy[t.clamp(max=T - 1), b, s]
-        s = torch.where(done, s, nxt[b, s, a])
-        t = t + 1
-        path.append(s.clone())
-        done = done | term[b, s] | (t >= T)
-    seq = torch.stack(path, 1).cpu().numpy()
-    reached = (term[b, s] & ok).cpu().numpy()
-    out = []
-    for i in range(len(demos)):
-        p = seq[i]
-        # cut the repeated final state once the rollout stopped
-        last = int(np.flatnonzero(p != p[-1])[-1]) + 2 if np.any(p != p[-1]) else 1
-        p = p[:last]
-        out.append((np.stack([p // W, p % W], 1), bool(reached[i])))
-    return out
+    r = normalize_reward(mdp, reward.double())
+    starts = demos.states[:, 0].cpu().numpy()
+    maps = demos.batch.cpu().numpy()
+    found: dict[int, tuple[np.ndarray, bool]] = {}
+    if is_state_reward(mdp, r) and not bool((r > 0).any()):
+        cost = (-r).cpu().numpy()
+        term = mdp.terminal.reshape(B, -1).cpu().numpy()
+        for b in np.unique(maps).tolist():
+            graph, goals = mdp_graph(mdp, b, cost[b]), np.flatnonzero(term[b])
+            for i in np.flatnonzero(maps == b).tolist():
+                if term[b, starts[i]]:
+                    found[i] = (np.array([starts[i]]), True)
+                    continue
+                path = least_cost_to_goal(graph, int(starts[i]), goals)
+                if path is None:  # no goal reachable at all: none within the steps either
+                    found[i] = (np.array([starts[i]]), False)
+                elif len(path) <= int(steps[i]):
+                    found[i] = (path, True)
+    rest = [i for i in range(len(demos)) if i not in found]
+    if rest:
+        sel = torch.tensor(rest, device=demos.batch.device)
+        positions, reached = greedy_paths(
+            mdp, r, demos.batch[sel], demos.states[sel, 0], steps[sel], reach_goal=True, memory_gb=memory_gb
+        )
+        seq = positions.cpu().numpy()
+        entry = (int(steps[sel].max()) - steps[sel]).cpu().numpy()
+        for j, i in enumerate(rest):
+            p = seq[j, entry[j] :]
+            # cut the repeated final state once the rollout stopped
+            last = int(np.flatnonzero(p != p[-1])[-1]) + 2 if np.any(p != p[-1]) else 1
+            found[i] = (p[:last], bool(reached[j]))
+    return [(np.stack([p // W, p % W], 1), ok) for p, ok in (found[i] for i in range(len(demos)))]

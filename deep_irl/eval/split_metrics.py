@@ -168,7 +168,8 @@ def _grid_metrics(
         if has_goals and paths:
             W = b.mdp.state_shape[-1]
             true_r = None if b.true_reward is None else b.true_reward.double().cpu().numpy()
-            for i, (cells, ok) in enumerate(planned_paths(b.mdp, reward, b.demos)):
+            found = planned_paths(b.mdp, reward, b.demos, memory_gb=problem.planner.memory_gb)
+            for i, (cells, ok) in enumerate(found):
                 if b.complete is not None and not bool(b.complete[i]):
                     n_cut += 1  # an expert path cut short has no full cost to compare with
                     continue

@@ -9,7 +9,7 @@ Public API: :class:`PlannerSpec` (every planner setting of a run, validated once
 from deep_irl.planning.bellman import soft_backup
 from deep_irl.planning.fixed_point import ConvergenceWarning
 from deep_irl.planning.forward import policy_visitation
-from deep_irl.planning.hard import HardPlan, policy_evaluation, value_iteration
+from deep_irl.planning.hard import HardPlan, greedy_paths, policy_evaluation, value_iteration
 from deep_irl.planning.objectives import demo_log_likelihood, maxent_loss
 from deep_irl.planning.plan import Fallback, SoftPlan
 from deep_irl.planning.search import least_cost_path, path_cost
@@ -30,6 +30,7 @@ __all__ = [
     "policy_visitation",
     "policy_evaluation",
     "value_iteration",
+    "greedy_paths",
     "SoftPlan",
     "Starts",
     "Trajectories",

@@ -12,6 +12,7 @@ from dataclasses import dataclass
 import torch
 
 from deep_irl.planning.bellman import MDPLike, hard_backup, normalize_reward, terminal_reward
+from deep_irl.planning.checkpoints import DEFAULT_MEMORY_GB, checkpoint_stride, checkpoint_times, segments
 from deep_irl.planning.fixed_point import check_horizon_gamma, fixed_point
 
 
@@ -76,6 +77,87 @@ def value_iteration(
     )
     _, a = hard_backup(mdp, reward, v, gamma)
     return HardPlan(v, a, None, gamma, it, residual)
+
+
+@torch.no_grad()
+def greedy_paths(
+    mdp: MDPLike,
+    reward: torch.Tensor,
+    batch: torch.Tensor,
+    starts: torch.Tensor,
+    steps: torch.Tensor,
+    *,
+    gamma: float | None = None,
+    reach_goal: bool = False,
+    memory_gb: float | None = DEFAULT_MEMORY_GB,
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Greedy rollouts of the finite-horizon hard plan (:func:`value_iteration`), within a memory
+    budget: what the paths a learned reward plans are made of.
+
+    Rollout i starts in flat state ``starts[i]`` of map ``batch[i]`` with ``steps[i]`` steps to go
+    (it enters the plan of T = max(steps) steps at step T - steps[i]) and takes the first
+    maximising action until it reaches a terminal state or its steps run out. Deterministic MDPs.
+
+    The plan is never stored whole: the greedy actions of one segment of steps are kept (one byte
+    per state and step) and recomputed from value checkpoints every k steps when T steps would
+    not fit ``memory_gb`` (:func:`~deep_irl.planning.checkpoints.checkpoint_stride`; None: one
+    segment), so a 10^6-cell map at T = 4096 needs well under a GiB (the stored plan of
+    :func:`value_iteration`: 16 bytes per state and step).
+
+    Returns ``(positions, reached)``: long (n, T + 1), the state of rollout i at step t (its start
+    until it enters, then where it is), and bool (n,): it ended in a terminal state, its value on
+    entry finite (with ``reach_goal``: a terminal state could be reached in its steps).
+    """
+    if not getattr(mdp, "deterministic", False):
+        raise ValueError("greedy_paths needs a deterministic MDP")
+    reward = normalize_reward(mdp, reward)
+    steps = torch.as_tensor(steps, device=mdp.device).long()
+    if steps.numel() and int(steps.min()) < 1:
+        raise ValueError("greedy_paths: every rollout needs steps >= 1")
+    T = int(steps.max()) if steps.numel() else 1
+    gamma = 1.0 if gamma is None else float(gamma)
+    B, S, n = reward.shape[0], mdp.n_states, len(starts)
+    if mdp.n_actions > 127:
+        raise ValueError(f"greedy_paths keeps actions as int8: {mdp.n_actions} actions are too many")
+    entry = T - steps
+    batch = torch.as_tensor(batch, device=mdp.device).long()
+    s = torch.as_tensor(starts, device=mdp.device).long().clone()
+    term = mdp.terminal.reshape(B, S)
+    v0 = reward.new_full((B, *mdp.state_shape), float("-inf") if reach_goal else 0.0)
+    if reach_goal and not bool(mdp.terminal.any()):
+        raise ValueError("reach_goal needs terminal states")
+    stride = checkpoint_stride(T, step_bytes=B * S, checkpoint_bytes=8.0 * B * S, memory_gb=memory_gb)
+    kept = {T: v0}
+    if stride is not None:  # one backward pass for the checkpoints
+        times, v = set(checkpoint_times(T, stride)), v0
+        for t in range(T - 1, 0, -1):
+            v = hard_backup(mdp, reward, v, gamma)[0]
+            if t in times:
+                kept[t] = v
+    positions = s.new_empty((n, T + 1))
+    positions[:, 0] = s
+    feasible = torch.zeros(n, dtype=torch.bool, device=mdp.device)
+    done = term[batch, s].clone()
+    for t0, t1 in segments(T, stride):
+        v = kept.pop(t1)
+        greedy = torch.empty((t1 - t0, B, S), dtype=torch.int8, device=mdp.device)
+        for t in range(t1 - 1, t0 - 1, -1):
+            v, a = hard_backup(mdp, reward, v, gamma)
+            greedy[t - t0] = a.reshape(B, S)
+            entering = entry == t
+            if bool(entering.any()):
+                feasible[entering] = torch.isfinite(v.reshape(B, S)[batch[entering], s[entering]])
+        for t in range(t0, t1):
+            moving = (entry <= t) & feasible & ~done
+            if bool(moving.any()):
+                bm, sm = batch[moving], s[moving]
+                a = greedy[t - t0][bm, sm].long()
+                nxt = mdp.successors_at(bm, sm)[0][..., 0]  # (m, A): deterministic targets
+                s[moving] = nxt.gather(1, a.unsqueeze(1)).squeeze(1)
+                done[moving] = term[bm, s[moving]]
+            positions[:, t + 1] = s
+        del greedy
+    return positions, feasible & term[batch, s]
 
 
 def policy_evaluation(

@@ -27,7 +27,7 @@ import numpy as np
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
 
-from deep_irl.mdp import StateLatticeMDP
+from deep_irl.mdp import GridMDP, StateLatticeMDP
 from deep_irl.mdp.moves import moves_for, valid_moves
 from deep_irl.mdp.primitives import PrimitiveSet
 
@@ -99,6 +99,41 @@ def least_cost_path_on_costs(
 def path_cost(cost: np.ndarray, path: np.ndarray) -> float:
     """Sum of cell costs along a grid ``path`` (start and goal included)."""
     return float(np.asarray(cost)[path[:, 0], path[:, 1]].sum())
+
+
+def mdp_graph(mdp: GridMDP, b: int, cost: np.ndarray) -> csr_matrix:
+    """Sparse (S, S) graph of map ``b`` of a deterministic :class:`GridMDP`: an edge s -> s' for
+    every move (not *stay*) an agent may choose in s, none out of a terminal state, weighted by
+    ``cost[s']`` (H, W), what entering s' costs. Non-negative costs."""
+    if not mdp.deterministic:
+        raise ValueError("mdp_graph needs a deterministic GridMDP")
+    H, W = mdp.state_shape
+    moves = mdp.available[b] & mdp.valid[b]  # an invalid move that stays put is no edge
+    live = (mdp.state_mask[b] & ~mdp.terminal[b]).cpu().numpy()
+    flat = np.arange(H * W).reshape(H, W)
+    src, dst = [], []
+    for a, (dr, dc) in enumerate(mdp.moves):
+        if (dr, dc) == (0, 0):
+            continue
+        s = flat[moves[a].cpu().numpy() & live]
+        src.append(s)
+        dst.append(s + dr * W + dc)
+    src, dst = np.concatenate(src), np.concatenate(dst)
+    w = np.asarray(cost, dtype=np.float64).reshape(-1)[dst]
+    # csgraph drops explicit zeros: keep zero-cost edges with a tiny positive weight.
+    return csr_matrix((np.where(w > 0, w, 1e-12), (src, dst)), shape=(H * W, H * W))
+
+
+def least_cost_to_goal(graph: csr_matrix, start: int, terminals: np.ndarray) -> np.ndarray | None:
+    """The least-cost path (flat states, start first) from ``start`` to the nearest of the flat
+    states ``terminals`` on a graph of :func:`mdp_graph`, or None when none can be reached."""
+    dist, pred = dijkstra(graph, indices=int(start), return_predecessors=True)
+    if not len(terminals) or not np.isfinite(dist[terminals]).any():
+        return None
+    path = [int(terminals[np.argmin(dist[terminals])])]
+    while path[-1] != start:
+        path.append(int(pred[path[-1]]))
+    return np.array(path[::-1], dtype=np.int64)
 
 
 # ---------------------------------------------------------------------- pose lattices
