@@ -113,16 +113,18 @@ def train(
 
 
 def test_paths(run_dir: Path) -> list[np.ndarray]:
-    """The test split's expert paths in whole-map cells (windows shifted back)."""
-    from deep_irl.app.common import load_splits, run_config
+    """The test split's expert paths in whole-map cells (each window shifted back by its corner)."""
+    from deep_irl.app.common import load_data, load_splits, run_config
 
     cfg = run_config(run_dir / "checkpoints" / "last.safetensors")
     test = load_splits(cfg)[-1]
-    bounds = test.meta.get("windows", {}).get("map_r0_r1_c0_c1")
+    whole = load_data(cfg)
+    bounds = whole.meta.get("windows", {}).get("map_r0_r1_c0_c1")
+    maps = whole.split_maps(list(cfg.data.split), seed=int(cfg.data.split_seed))[-1]  # the test part's
     out = []
     for j, p in enumerate(test.trajectories):
-        m = int(test.traj_map[j])
-        out.append(p + ([bounds[m][1], bounds[m][3]] if bounds else [0, 0]))
+        corner = [bounds[maps[int(test.traj_map[j])]][k] for k in (1, 3)] if bounds else [0, 0]
+        out.append(p + corner)
     return out
 
 
