@@ -160,31 +160,39 @@ def judge(map_yaml: str, run_dir: Path) -> dict:
             "mhd_cells": float(m.mean()),
             "mhd_m": float(m.mean() * ros.resolution),
         }
-    out["_maps"] = (learned, passable, ros)
+    out["_maps"] = (learned, passable, ros, true_cost)
     return out
 
 
-def picture(learned, passable, ros, out_png: Path, run_dir: Path) -> None:
+def picture(learned, passable, ros, out_png: Path, run_dir: Path, true_cost=None) -> None:
+    """The learned cost map (log colour scale) beside the expert's, and a Nav2 cost map."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib.colors import LogNorm
 
     from deep_irl.export.costmap import save_costmap
 
     save_costmap(
         run_dir / "costmaps" / "warehouse", np.where(passable, learned, np.inf), ros.resolution, ros.origin_xy
     )
-    fig, ax = plt.subplots(figsize=(5.5, 8))
-    ax.set_facecolor("black")
-    im = ax.imshow(np.where(passable, learned, np.nan), cmap="viridis")
-    ax.set_title("learned cost on Nav2's warehouse map (black: obstacles)", fontsize=9)
-    ax.set_xticks([])
-    ax.set_yticks([])
-    fig.colorbar(im, ax=ax, fraction=0.04, label="cost per cell")
+    panels = [("learned cost", learned)] + (
+        [("the expert's cost", true_cost)] if true_cost is not None else []
+    )
+    fig, axes = plt.subplots(1, len(panels), figsize=(4.2 * len(panels) + 1, 6.5), squeeze=False)
+    for ax, (title, cost) in zip(axes[0], panels, strict=True):
+        ax.set_facecolor("black")
+        c = np.where(passable, cost, np.nan)
+        im = ax.imshow(c / np.nanmin(c), cmap="viridis", norm=LogNorm())
+        ax.set_title(f"{title} (black: obstacles)", fontsize=9)
+        ax.set_xticks([])
+        ax.set_yticks([])
+        fig.colorbar(im, ax=ax, fraction=0.05, label="cost per cell / its minimum")
+    fig.suptitle("Nav2's warehouse map, 1674 x 1006 cells at 0.03 m", fontsize=10)
     fig.tight_layout()
     out_png.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out_png, dpi=100)
+    fig.savefig(out_png, dpi=90)
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -194,6 +202,11 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--steps", type=int, default=100)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--resume", action="store_true", help="continue the run from its last checkpoint")
+    ap.add_argument(
+        "--judge-only",
+        action="store_true",
+        help="no training: judge and draw the existing run again (its training figures kept from --json)",
+    )
     ap.add_argument("--margin", type=int, default=MARGIN, help="windows: cells around each path")
     ap.add_argument("--batch", type=int, default=4, help="windows: paths per training step")
     ap.add_argument("--compile", default="auto", choices=["auto", "true", "false"], help="planner.compile")
@@ -207,11 +220,22 @@ def main(argv: list[str] | None = None) -> None:
     name = f"warehouse_expert_{f'win{args.margin}' if windows else 'whole'}_s{args.seed}.npz"
     data = build_dataset(args.map, out / name, args.seed, windows, args.margin)
     run_dir = out / f"run_{args.mode}"
-    run = train(data, run_dir, args.steps, windows, args.compile, args.batch, args.resume)
+    path = Path(args.json)
+    doc = json.loads(path.read_text()) if path.exists() else {}
+    if args.judge_only:
+        old = doc.get(args.mode, {})
+        run = {
+            "wall_s": old.get("train_wall_s"),
+            "peak_gib": old.get("peak_gib"),
+            "seconds_per_step": old.get("seconds_per_step"),
+            "metrics": json.loads((run_dir / "metrics.json").read_text())["metrics"],
+        }
+    else:
+        run = train(data, run_dir, args.steps, windows, args.compile, args.batch, args.resume)
     held = judge(args.map, run_dir)
-    learned, passable, ros = held.pop("_maps")
+    learned, passable, ros, true_cost = held.pop("_maps")
     if windows:
-        picture(learned, passable, ros, Path(args.png), run_dir)
+        picture(learned, passable, ros, Path(args.png), run_dir, true_cost)
     m = run["metrics"]
     summary = {
         "mode": args.mode,
@@ -221,11 +245,11 @@ def main(argv: list[str] | None = None) -> None:
         "peak_gib": run["peak_gib"],
         **{k: m.get(k) for k in ("val/nll", "test/nll", "test/success_rate", "test/mhd_cells") if k in m},
         "whole_map_test": held,
-        "command": " ".join(["python scripts/run_warehouse.py", *(sys.argv[1:] if argv is None else argv)]),
+        "command": doc.get(args.mode, {}).get("command", "python scripts/run_warehouse.py")
+        if args.judge_only
+        else " ".join(["python scripts/run_warehouse.py", *(sys.argv[1:] if argv is None else argv)]),
     }
     print(json.dumps(summary, indent=1))
-    path = Path(args.json)
-    doc = json.loads(path.read_text()) if path.exists() else {}
     doc[args.mode] = summary
     path.write_text(json.dumps(doc, indent=1))
 
