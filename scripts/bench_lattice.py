@@ -10,10 +10,16 @@ primitive), start pose in the centre, float32.
 * fwd + grad: ``maxent_loss(...).backward()`` (its gradient D - D_E comes from the forward pass);
 * bound: the 2 x P x B x K x H x W x T exps that log space needs at least (one per Q-value in the
   backward recursion, one per policy entry in the forward pass), at the exp rate of ``torch.exp``
-  measured in the same run (float32, same threads); measured / bound is printed.
+  measured in the same run (float32, same threads); measured / bound is printed;
+* floor (``--floor``): the least a step of the partition form does, fused and compiled: per
+  heading the sum over its primitives of E_i(s) z(end pose of i), one gather of all primitives
+  per step on a flat padded layout (:func:`fused_gather`),
+  x 2T steps (the backward and the forward pass), timed in the same run; each variant's forward
+  time is printed as a ratio to it.
 
     python scripts/bench_lattice.py                       # the default case
     python scripts/bench_lattice.py --n 64 --horizon 128 --variants eager compile --json out.json
+    python scripts/bench_lattice.py --variants eager compile --floor --threads 1
 """
 
 from __future__ import annotations
@@ -45,6 +51,52 @@ def exp_rate(n: int = 1 << 18, reps: int = 200) -> float:
     return n / best
 
 
+def fused_gather(zf: torch.Tensor, wf: torch.Tensor, groups, Hp: int, Wp: int, m: int) -> torch.Tensor:
+    """The least a lattice step does: per heading k, sum over its primitives i of
+    w_i(s) z(end pose of i), on a flat padded layout per map (zf (B, K Hp Wp), headings one
+    padded plane after another; wf (A, B, K Hp Wp) in the source poses' places), each heading's
+    computed range one contiguous run of L = H Wp - 2m; one stacked (B, K, L) result (one output
+    per kernel: per-heading in-place copies made inductor's loop 15x slower, measured)."""
+    H = Hp - 2 * m
+    L = H * Wp - 2 * m
+    ys = []
+    for k, group in enumerate(groups):
+        base = (k * Hp + m) * Wp + m
+        y = None
+        for a, k_end, dr, dc in group:
+            v = zf.narrow(-1, (k_end * Hp + m + dr) * Wp + m + dc, L) * wf[a].narrow(-1, base, L)
+            y = v if y is None else y + v
+        ys.append(y if y is not None else torch.zeros_like(zf.narrow(-1, base, L)))
+    return torch.stack(ys, 1)
+
+
+def lattice_floor(mdp, T: int, reps: int) -> dict:
+    """The compiled fused gather of all primitives per step, x 2T (module docstring): median
+    seconds of ``reps`` (after one compiling call, its time reported as the warm-up)."""
+    from deep_irl.planning import compiled as ck
+
+    K, H, W = mdp.state_shape
+    m = mdp.margin
+    Hp, Wp = H + 2 * m, W + 2 * m
+    groups = tuple(
+        tuple((a, k_end, dr, dc) for kk, a, _, k_end, dr, dc in mdp._moves if kk == k) for k in range(K)
+    )
+    g = torch.Generator().manual_seed(0)
+    zf = torch.rand((mdp.batch_size, K * Hp * Wp), generator=g)
+    wf = torch.rand((mdp.n_actions, mdp.batch_size, K * Hp * Wp), generator=g)
+    fn = ck.compiled(fused_gather, ("bench-floor", groups))
+    t0 = time.perf_counter()
+    fn(zf, wf, groups, Hp, Wp, m)
+    warm = time.perf_counter() - t0
+    ts = []
+    for _ in range(reps):
+        t0 = time.perf_counter()
+        for _ in range(2 * T):
+            fn(zf, wf, groups, Hp, Wp, m)
+        ts.append(time.perf_counter() - t0)
+    return {"floor_s": float(np.median(ts)), "floor_warmup_s": warm, "steps": 2 * T}
+
+
 def build(n: int, batch: int, headings: int, seed: int = 0):
     from bench_planner import make_maps
 
@@ -67,6 +119,7 @@ def build(n: int, batch: int, headings: int, seed: int = 0):
 
 def run(args) -> dict:
     from deep_irl.planning import expected_visitation, maxent_loss, soft_value_iteration
+    from deep_irl.planning.partition import BLOCK
 
     torch.set_num_threads(args.threads)
     prims, mdp, reward, start = build(args.n, args.batch, args.headings)
@@ -75,12 +128,17 @@ def run(args) -> dict:
     T = args.horizon
     n_exp = 2 * P * args.batch * K * H * W * T
     rates = [exp_rate()]  # measured again after the cases: the bound uses the highest rate seen
+    floor = lattice_floor(mdp, T, max(args.reps, 3)) if args.floor else None
     rows = []
     for variant in args.variants:
         compile_ = variant == "compile"
         method = "log" if variant == "log" else "auto"
-        if compile_:  # warm-up: compile once per shape, excluded
-            soft_value_iteration(mdp, reward, horizon=2, compile=True)
+        warm = 0.0
+        if compile_:  # warm-up: compile every kernel once (values, visitations, per action), excluded
+            t0 = time.perf_counter()
+            r = reward.clone().requires_grad_(True)
+            maxent_loss(mdp, r, torch.zeros_like(r), start, horizon=2 * BLOCK + 3, compile=True).backward()
+            warm = time.perf_counter() - t0
 
         def forward(compile_=compile_, method=method):
             plan = soft_value_iteration(mdp, reward, horizon=T, compile=compile_, method=method)
@@ -113,8 +171,12 @@ def run(args) -> dict:
                 "forward_s": times["forward"],
                 "fwd_grad_s": times["fwd_grad"],
                 "grad_over_forward": times["fwd_grad"] / times["forward"],
+                "warmup_s": warm,
             }
         )
+        if floor is not None:
+            rows[-1]["forward_over_floor"] = times["forward"] / floor["floor_s"]
+            rows[-1]["fwd_grad_over_floor"] = times["fwd_grad"] / floor["floor_s"]
     rates.append(exp_rate())
     rate = max(rates)
     bound = n_exp / rate
@@ -138,6 +200,7 @@ def run(args) -> dict:
         "torch": torch.__version__,
         "load_average": os.getloadavg(),
         "rows": rows,
+        "floor": floor,
     }
 
 
@@ -157,6 +220,7 @@ def main(argv=None) -> int:
         help="eager: the default planner (partition form); log: log space forced (the recursion "
         "used before the partition form covered lattices); compile: eager with torch.compile",
     )
+    ap.add_argument("--floor", action="store_true", help="time the compiled fused floor (module docstring)")
     ap.add_argument("--json", help="write the result here")
     args = ap.parse_args(argv)
     res = run(args)
@@ -173,6 +237,17 @@ def main(argv=None) -> int:
             f"| {r['variant']} | {r['method']} | {r['forward_s']:.3f} | {r['fwd_grad_s']:.3f} | {r['grad_over_forward']:.2f} | "
             f"{r['bound_s']:.3f} | {r['forward_over_bound']:.1f} |"
         )
+    if res["floor"] is not None:
+        f = res["floor"]
+        print(
+            f"floor (compiled fused gather x {f['steps']} steps): {f['floor_s']:.3f} s (warm-up {f['floor_warmup_s']:.1f} s)"
+        )
+        print("| variant | forward / floor | fwd + grad / floor | warm-up s |")
+        print("|---|---|---|---|")
+        for r in res["rows"]:
+            print(
+                f"| {r['variant']} | {r['forward_over_floor']:.2f} | {r['fwd_grad_over_floor']:.2f} | {r['warmup_s']:.1f} |"
+            )
     if args.json:
         with open(args.json, "w") as f:
             json.dump(res, f, indent=1)
