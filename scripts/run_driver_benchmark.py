@@ -531,6 +531,7 @@ def render(doc: dict, before: dict | None = None) -> str:
                 )
             lines.append("")
     lines += targets(doc)
+    lines += per_seed_lines(doc)
     if before is not None:
         lines += compare_lines(before, doc)
     lines += ranking_lines(doc)
@@ -583,6 +584,60 @@ def targets(doc: dict) -> list[str]:
             f"{ok(lc[0] < lc[1] and lc[0] < lc[2])}: abs. diff. {lc[0]:.2f} vs {lc[1]:.2f} / {lc[2]:.2f} (expert {lc_e:.2f}) | "
             f"{ok(ag >= 0.85)}: {ag:.2f} |"
         )
+    return lines + [""]
+
+
+def _mean(runs: list[dict], key: str) -> str:
+    return f"{np.mean([r[key] for r in runs]):.2f}" if runs else "-"
+
+
+def _pair(learned: dict, bc: dict, key: str, seed: int | None = None) -> str:
+    """ "learned / BC": one seed's figures, or (seed None) the means over seeds."""
+    return " / ".join(
+        _mean([r for s, r in runs.items() if seed is None or s == seed], key) for runs in (learned, bc)
+    )
+
+
+def per_seed_lines(doc: dict) -> list[str]:
+    """Every training seed of the learned reward and of BC as its own row, per density, with the
+    mean over seeds and the single-run references (driver, speed - risk) beside it: a user
+    trains one seed."""
+    a, rows = doc["args"], doc["rows"]
+    lines = [
+        "## Per training seed",
+        "",
+        _para(
+            "Each training seed's learned reward and BC model on the same evaluation episodes as above; "
+            "the mean row is the mean over seeds, with the driver's (expert's) and speed - risk's single run."
+        ),
+    ]
+    for d in a["densities"]:
+        lines += [
+            "",
+            f"### Density {d}" + (" (never trained on)" if d not in TRAIN_DENSITIES else ""),
+            "",
+            "| style | seed | crash: learned / BC | W1 headway: learned / BC | lane changes / km: learned / BC | agreement: learned / BC |",
+            "|---|---|---|---|---|---|",
+        ]
+        for style in a["styles"]:
+            learned = {r["seed"]: r for r in cell(rows, style, d, "learned")}
+            bc = {r["seed"]: r for r in cell(rows, style, d, "bc")}
+            if not learned:
+                continue
+
+            for seed in sorted(learned):
+                lines.append(
+                    f"| {style} | {seed} | {_pair(learned, bc, 'crash_rate', seed)} | "
+                    f"{_pair(learned, bc, 'headway_w1', seed)} | {_pair(learned, bc, 'lane_changes_per_km', seed)} | "
+                    f"{_pair(learned, bc, 'agreement', seed)} |"
+                )
+            drv, sr = cell(rows, style, d, "expert"), cell(rows, style, d, "speed_risk")
+            lines.append(
+                f"| {style} | **mean** | {_pair(learned, bc, 'crash_rate')} (driver {_mean(drv, 'crash_rate')}, "
+                f"speed - risk {_mean(sr, 'crash_rate')}) | {_pair(learned, bc, 'headway_w1')} (speed - risk "
+                f"{_mean(sr, 'headway_w1')}) | {_pair(learned, bc, 'lane_changes_per_km')} (driver "
+                f"{_mean(drv, 'lane_changes_per_km')}) | {_pair(learned, bc, 'agreement')} |"
+            )
     return lines + [""]
 
 
