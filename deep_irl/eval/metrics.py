@@ -126,10 +126,17 @@ def planned_paths(
                 elif len(path) <= int(steps[i]):
                     found[i] = (path, True)
     rest = [i for i in range(len(demos)) if i not in found]
-    if rest:
+    if rest:  # value iteration on the maps these demonstrations are on, no others
         sel = torch.tensor(rest, device=demos.batch.device)
+        used, batch = torch.unique(demos.batch[sel], return_inverse=True)
         positions, reached = greedy_paths(
-            mdp, r, demos.batch[sel], demos.states[sel, 0], steps[sel], reach_goal=True, memory_gb=memory_gb
+            mdp.select(used),
+            r[used],
+            batch,
+            demos.states[sel, 0],
+            steps[sel],
+            reach_goal=True,
+            memory_gb=memory_gb,
         )
         seq = positions.cpu().numpy()
         entry = (int(steps[sel].max()) - steps[sel]).cpu().numpy()

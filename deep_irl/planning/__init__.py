@@ -3,7 +3,8 @@
 Public API: :class:`PlannerSpec` (every planner setting of a run, validated once),
 :func:`soft_value_iteration` -> :class:`SoftPlan`, :func:`expected_visitation`,
 :func:`log_partition`, :func:`maxent_loss`, :func:`demo_log_likelihood`, :class:`Starts`,
-:class:`Trajectories`, least-cost search (:mod:`deep_irl.planning.search`).
+:class:`Trajectories`, hard value iteration (:func:`value_iteration`, :func:`greedy_paths`: its
+rollouts within a memory budget), least-cost search (:mod:`deep_irl.planning.search`).
 """
 
 from deep_irl.planning.bellman import soft_backup
