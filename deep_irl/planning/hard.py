@@ -101,8 +101,9 @@ def greedy_paths(
     The plan is never stored whole: the greedy actions of one segment of steps are kept (one byte
     per state and step) and recomputed from value checkpoints every k steps when T steps would
     not fit ``memory_gb`` (:func:`~deep_irl.planning.checkpoints.checkpoint_stride`; None: one
-    segment), so a 10^6-cell map at T = 4096 needs well under a GiB (the stored plan of
-    :func:`value_iteration`: 16 bytes per state and step).
+    segment): about 2 sqrt(8 T) bytes per state, 0.36 GB for 10^6 states at T = 4096, where the
+    stored plan of :func:`value_iteration` keeps 16 bytes per state and step (65 GB); one more
+    backward pass of time.
 
     Returns ``(positions, reached)``: long (n, T + 1), the state of rollout i at step t (its start
     until it enters, then where it is), and bool (n,): it ended in a terminal state, its value on
