@@ -29,5 +29,5 @@ driving:            # lattice (highway) runs: closed-loop driving in highway-env
   vehicles_count: null   # other vehicles on the road (highway-env's vehicles_count); null: the dataset's env_config, else the env's (20 for highway-fast)
   max_steps: null   # cap on decisions per episode (null: the env's duration, 30 for highway-fast)
   style: null       # the expert baseline: idm | aggressive | defensive | vi; null: the dataset's meta.style (else vi)
-  baselines: [expert, idle, random]   # also: speed_risk (plan with the untuned reward speed - risk), caution (plan with -risk only)
+  baselines: [expert, bc, speed_risk, idle, random]   # also: caution (plan with -risk only). With expert: every policy's headway W1, lane-change gap and agreement to it; bc: behaviour cloning fitted on the run's training split
   record: true      # one episode of the learned policy as a TensorBoard video

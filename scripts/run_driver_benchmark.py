@@ -102,28 +102,12 @@ def make_policy(kind: str, style: str, seed: int, settings, runs_dir: str):
         )
         return TTCPlanner(reward_fn(model), settings), model
     if kind == "bc":
+        from deep_irl.eval.driving import ClassifierPolicy
+
         return ClassifierPolicy(bc_model(style, seed), settings), None
     if kind == "expert":
         return RecordingExpert(style, settings), None
     return baseline_policy(kind, settings, style, seed), None
-
-
-class ClassifierPolicy:
-    """Behaviour cloning in closed loop: the classifier's most likely action at the lattice root."""
-
-    def __init__(self, model, settings) -> None:
-        from deep_irl.envs.policies import TTCPlanner
-
-        self.model, self.planner = model, TTCPlanner(None, settings)
-
-    def __call__(self, env) -> int:
-        from deep_irl.training.bc import classifier_inputs, predict_actions
-
-        lat = self.planner.lattice(env)
-        x, av = classifier_inputs(
-            lat.features[None], lat.next_state[None], lat.available[None], np.array([lat.root])
-        )
-        return int(predict_actions(self.model, x, av)[0])
 
 
 def check_run_speeds(rd: Path) -> None:
@@ -234,35 +218,14 @@ def _drive(job: dict) -> dict:
 
 
 def agreement(kind: str, style: str, seed: int, lattices, actions, runs_dir: str) -> float:
-    """Share of the expert's decisions (its own states) on which the policy takes the same action."""
-    from deep_irl.envs.policies import plan_root
-    from deep_irl.eval.driving import BASELINE_REWARDS, reward_fn
-    from deep_irl.training.bc import classifier_inputs, predict_actions
+    """Share of the expert's decisions (its own states) on which the policy takes the same action
+    (deep_irl.eval.driving.agreement, what deep-irl-eval reports)."""
+    from deep_irl.eval import driving
 
-    a = np.asarray(actions)
-    if kind == "expert":
-        return 1.0
-    if kind == "idle":
-        return float(np.mean(a == 1))
-    if kind == "random":
-        return float(
-            np.mean(
-                [
-                    lat.available[lat.root, act] / lat.available[lat.root].sum()
-                    for lat, act in zip(lattices, a, strict=True)
-                ]
-            )
-        )
+    model = classifier = None
     if kind == "bc":
-        model = bc_model(style, seed)
-        x, av = classifier_inputs(
-            np.stack([lat.features for lat in lattices]),
-            np.stack([lat.next_state for lat in lattices]),
-            np.stack([lat.available for lat in lattices]),
-            np.array([lat.root for lat in lattices]),
-        )
-        return float(np.mean(predict_actions(model, x, av) == a))
-    if kind == "learned":
+        classifier = bc_model(style, seed)
+    elif kind == "learned":
         from deep_irl.app.common import load_trained
         from deep_irl.envs.highway import DRIVER_FEATURE_NAMES
 
@@ -271,11 +234,7 @@ def agreement(kind: str, style: str, seed: int, lattices, actions, runs_dir: str
             len(DRIVER_FEATURE_NAMES),
             feature_names=list(DRIVER_FEATURE_NAMES),
         )
-        fn = reward_fn(model)
-    else:
-        fn = BASELINE_REWARDS[kind](lattices[0].feature_names)
-    pred = [plan_root(lat, np.asarray(fn(lat.features), dtype=np.float64)).action for lat in lattices]
-    return float(np.mean(np.asarray(pred) == a))
+    return driving.agreement(kind, lattices, actions, model=model, classifier=classifier)
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -361,7 +320,7 @@ def main(argv: list[str] | None = None) -> None:
         results.append(merge_cell(chunks[k : k + len(c)]))
         k += len(c)
     experts = {(r["style"], r["density"]): r for r in results if r["kind"] == "expert"}
-    from scipy.stats import wasserstein_distance
+    from deep_irl.eval.driving import against_expert
 
     rows = []
     for r in results:
@@ -376,11 +335,14 @@ def main(argv: list[str] | None = None) -> None:
                 if k not in ("expert_lattices", "expert_actions", "headways", "returns", "episode_lengths")
             }
             row["style"], row["shared"] = style, r["style"] is None
-            h = np.asarray(r["headways"])
-            row["headway_w1"] = (
-                float(wasserstein_distance(h, e["headways"]))
-                if len(h) and len(e["headways"])
-                else float("nan")
+            # the measures deep-irl-eval reports (deep_irl.eval.driving.against_expert)
+            own = {
+                "policy": {"headways": list(r["headways"]), "lane_changes_per_km": r["lane_changes_per_km"]}
+            }
+            against_expert(own, e)
+            row["headway_w1"], row["lane_change_gap"] = (
+                own["policy"]["headway_w1"],
+                own["policy"]["lane_change_gap"],
             )
             row["agreement"] = agreement(
                 r["kind"], style, r["seed"], e["expert_lattices"], e["expert_actions"], args.runs_dir

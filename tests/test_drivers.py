@@ -4,6 +4,7 @@ features, deterministic collection and the dataset (deep_irl.envs.drivers / traf
 from __future__ import annotations
 
 import logging
+import math
 
 import numpy as np
 import pytest
@@ -229,20 +230,30 @@ def test_tiny_train_and_drive_end_to_end(tmp_path, capsys, caplog):
                 "driving.simulation_frequency=15",
                 "driving.env_id=highway-fast-v0",
                 "driving.style=aggressive",
-                "driving.baselines=[expert,speed_risk]",
+                "driving.baselines=[expert,bc,speed_risk]",
                 "driving.record=false",
             ],
         )
     with caplog.at_level(logging.INFO):
         metrics = run_eval(ecfg)
     progress = [r.getMessage() for r in caplog.records if r.getMessage().startswith("driving ")]
-    for policy in ("learned", "expert", "speed_risk"):  # a progress line per policy while it drives
+    for policy in ("learned", "expert", "bc", "speed_risk"):  # a progress line per policy while it drives
         assert any(m.startswith(f"driving {policy}: 1/1 episodes") for m in progress), progress
     assert {
         "driving/learned/crash_rate",
         "driving/expert/lane_changes_per_km",
         "driving/speed_risk/mean_speed",
+        "driving/bc/crash_rate",
     } <= set(metrics)
+    # the benchmark's measures, against the expert's own driving and decisions
+    for policy in ("learned", "bc", "speed_risk"):
+        assert 0.0 <= metrics[f"driving/{policy}/agreement"] <= 1.0
+        assert metrics[f"driving/{policy}/lane_change_gap"] == abs(
+            metrics[f"driving/{policy}/lane_changes_per_km"] - metrics["driving/expert/lane_changes_per_km"]
+        )
+        assert f"driving/{policy}/headway_w1" in metrics
+    assert metrics["driving/expert/agreement"] == 1.0 and metrics["driving/expert/lane_change_gap"] == 0.0
+    assert metrics["driving/expert/headway_w1"] in (0.0,) or math.isnan(metrics["driving/expert/headway_w1"])
     out = capsys.readouterr().out
     assert "written to" in out
 

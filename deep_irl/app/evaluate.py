@@ -78,7 +78,7 @@ def run_eval(cfg: DictConfig) -> dict:
     )
     run_dir = run_dir_of_checkpoint(path)
     if isinstance(ds, TTCLatticeDataset) and int(cfg.driving.episodes) > 0:
-        metrics.update(drive(model, ds, cfg, run_dir))
+        metrics.update(drive(model, ds, cfg, run_dir, run_cfg))
     metrics["checkpoint"] = str(path)
     metrics["split"] = cfg.split
     out = resolve_path(cfg.out) if cfg.out else run_dir / f"eval_{cfg.split}.json"
@@ -119,9 +119,10 @@ def driving_settings(d: DictConfig, ds: TTCLatticeDataset):
     return settings, str(d.get("style") or meta.get("style") or "vi")
 
 
-def drive(model, ds: TTCLatticeDataset, cfg: DictConfig, run_dir: Path) -> dict:
+def drive(model, ds: TTCLatticeDataset, cfg: DictConfig, run_dir: Path, run_cfg: DictConfig) -> dict:
     """Closed-loop driving against the baselines, a recorded episode and reward-per-feature plots,
-    logged to the run's TensorBoard; returns flat metrics (driving/<policy>/<metric>)."""
+    logged to the run's TensorBoard; returns flat metrics (driving/<policy>/<metric>). The ``bc``
+    baseline is behaviour cloning fitted on the run's own training split with the run's seed."""
     from deep_irl.envs.demos import EVAL_SEEDS_START
     from deep_irl.eval import driving
 
@@ -136,8 +137,27 @@ def drive(model, ds: TTCLatticeDataset, cfg: DictConfig, run_dir: Path) -> dict:
         seed,
         style,
     )
+    baselines = tuple(str(b) for b in d.baselines)
+    unknown = sorted(set(baselines) - set(driving.BASELINES))
+    if unknown:
+        raise ConfigError(
+            f"deep-irl-eval: driving.baselines has {', '.join(unknown)}; expected any of {', '.join(driving.BASELINES)}"
+        )
+    classifier = None
+    if "bc" in baselines:
+        from deep_irl.training.bc import train_classifier
+
+        log.info("fitting behaviour cloning on the run's training split (seed %d)", int(run_cfg.seed))
+        classifier = train_classifier(load_splits(run_cfg)[0], seed=int(run_cfg.seed))
     results = driving.closed_loop(
-        model, int(d.episodes), seed, tuple(d.baselines), progress=log.info, settings=settings, style=style
+        model,
+        int(d.episodes),
+        seed,
+        baselines,
+        progress=log.info,
+        settings=settings,
+        style=style,
+        classifier=classifier,
     )
     flat = {
         f"driving/{p}/{k}": v

@@ -306,6 +306,8 @@ def caution_reward(feature_names) -> Callable[[np.ndarray], np.ndarray]:
 
 # the baselines that plan on the lattice with a fixed reward (name -> reward on node features)
 BASELINE_REWARDS = {"speed_risk": speed_risk_reward, "caution": caution_reward}
+#: every baseline closed_loop drives beside the learned reward
+BASELINES = ("expert", "idle", "random", "bc", *BASELINE_REWARDS)
 
 
 def baseline_policy(name: str, settings, style: str = "vi", seed: int = 0, feature_names=None):
@@ -323,6 +325,80 @@ def baseline_policy(name: str, settings, style: str = "vi", seed: int = 0, featu
     raise ValueError(f"unknown baseline {name!r}: expected expert, idle, random, speed_risk or caution")
 
 
+class ClassifierPolicy:
+    """Behaviour cloning in closed loop: the classifier's most likely action at the lattice root
+    (:mod:`deep_irl.training.bc`)."""
+
+    def __init__(self, model, settings: HighwaySettings) -> None:
+        self.model, self.planner = model, TTCPlanner(None, settings)
+
+    def __call__(self, env) -> int:
+        from deep_irl.training.bc import classifier_inputs, predict_actions
+
+        lat = self.planner.lattice(env)
+        x, av = classifier_inputs(
+            lat.features[None], lat.next_state[None], lat.available[None], np.array([lat.root])
+        )
+        return int(predict_actions(self.model, x, av)[0])
+
+
+def agreement(
+    kind: str, lattices: list, actions, *, model: RewardNet | None = None, classifier=None
+) -> float:
+    """Share of the expert's decisions (``lattices``, ``actions``: its own states, recorded by
+    :class:`~deep_irl.envs.demos.RecordingExpert`) on which a policy picks the same meta-action:
+    ``kind`` learned (plans on ``model``'s reward), bc (``classifier``), a fixed-reward baseline,
+    idle, random (its expected agreement) or expert (1)."""
+    from deep_irl.envs.policies import plan_root
+
+    a = np.asarray(actions)
+    if not len(a):
+        return float("nan")
+    if kind == "expert":
+        return 1.0
+    if kind == "idle":
+        return float(np.mean(a == ACTION_NAMES.index("IDLE")))
+    if kind == "random":
+        return float(
+            np.mean(
+                [
+                    lat.available[lat.root, x] / lat.available[lat.root].sum()
+                    for lat, x in zip(lattices, a, strict=True)
+                ]
+            )
+        )
+    if kind == "bc":
+        from deep_irl.training.bc import classifier_inputs, predict_actions
+
+        x, av = classifier_inputs(
+            np.stack([lat.features for lat in lattices]),
+            np.stack([lat.next_state for lat in lattices]),
+            np.stack([lat.available for lat in lattices]),
+            np.array([lat.root for lat in lattices]),
+        )
+        return float(np.mean(predict_actions(classifier, x, av) == a))
+    fn = reward_fn(model) if kind == "learned" else BASELINE_REWARDS[kind](lattices[0].feature_names)
+    pred = [plan_root(lat, np.asarray(fn(lat.features), dtype=np.float64)).action for lat in lattices]
+    return float(np.mean(np.asarray(pred) == a))
+
+
+def against_expert(results: dict, expert: dict) -> None:
+    """In place: each policy's distance to the expert's driving, beside its own metrics:
+    ``headway_w1`` (Wasserstein-1 distance, s, between its leader-headway distribution and the
+    expert's; scipy) and ``lane_change_gap`` (|its lane changes per km - the expert's|)."""
+    from scipy.stats import wasserstein_distance
+
+    for res in results.values():
+        h = res.get("headways")
+        h = [] if h is None else h
+        res["headway_w1"] = (
+            float(wasserstein_distance(h, expert["headways"]))
+            if len(h) and len(expert["headways"])
+            else float("nan")
+        )
+        res["lane_change_gap"] = abs(res["lane_changes_per_km"] - expert["lane_changes_per_km"])
+
+
 def closed_loop(
     model: RewardNet,
     episodes: int = 50,
@@ -331,20 +407,41 @@ def closed_loop(
     progress=None,
     settings=None,
     style: str = "vi",
+    classifier=None,
 ) -> dict:
     """Drive ``episodes`` seeded episodes with each policy; returns {policy: metrics} (crash rate,
     mean return under the env's reward, mean speed, right-lane share, lane changes per km, ...;
     :func:`drive_policy`). ``settings``: the environment (None: the VI expert's);
-    ``style``: whose driver model the ``expert`` baseline is."""
+    ``style``: whose driver model the ``expert`` baseline is; ``classifier``: the behaviour
+    cloning model the ``bc`` baseline drives. With the expert among the baselines every policy
+    also gets its ``headway_w1``, ``lane_change_gap`` (:func:`against_expert`) and ``agreement``
+    with the expert's decisions on the expert's own states (:func:`agreement`)."""
+    from deep_irl.envs.demos import STYLES, RecordingExpert
+
     settings = EXPERT_SETTINGS if settings is None else settings
     policies = {"learned": TTCPlanner(reward_fn(model), settings)}
     for name in baselines:
-        policies[name] = baseline_policy(name, settings, style, seed)
-    out = {}
+        if name == "bc":
+            if classifier is None:
+                raise ValueError("the bc baseline needs a classifier (deep_irl.training.bc.train_classifier)")
+            policies[name] = ClassifierPolicy(classifier, settings)
+        elif name == "expert" and style in STYLES:
+            policies[name] = RecordingExpert(style, settings)
+        else:
+            policies[name] = baseline_policy(name, settings, style, seed)
+    full = {}
     for name, policy in policies.items():
-        res = drive_policy(policy, episodes, seed=seed, settings=settings, progress=progress, label=name)
-        out[name] = {k: v for k, v in res.items() if not isinstance(v, list)}
-    return out
+        full[name] = drive_policy(
+            policy, episodes, seed=seed, settings=settings, progress=progress, label=name
+        )
+    expert = policies.get("expert")
+    if isinstance(expert, RecordingExpert):
+        against_expert(full, full["expert"])
+        for name, res in full.items():
+            res["agreement"] = agreement(
+                name, expert.lattices, expert.actions, model=model, classifier=classifier
+            )
+    return {name: {k: v for k, v in res.items() if not isinstance(v, list)} for name, res in full.items()}
 
 
 def record_learned_episode(model: RewardNet, seed: int = 1000, settings=None) -> np.ndarray:
