@@ -28,6 +28,10 @@ driving:            # lattice (highway) runs: closed-loop driving in highway-env
   lanes_count: null      # lanes of the road (highway-env's lanes_count); null: the dataset's env_config, else the env's (3 for highway-fast)
   vehicles_count: null   # other vehicles on the road (highway-env's vehicles_count); null: the dataset's env_config, else the env's (20 for highway-fast)
   max_steps: null   # cap on decisions per episode (null: the env's duration, 30 for highway-fast)
+  choice: null      # how the learned reward's planner picks a root action: greedy | sample (the MaxEnt
+                    # policy); null: the run's own driving.choice (experiment=highway_drivers: greedy), else greedy
+  collision_cost: null   # fixed cost per step in a predicted collision node added to the learned reward; null:
+                    # the run's own driving.collision_cost (experiment=highway_drivers: 10), else 0
   style: null       # the expert baseline: idm | aggressive | defensive | vi; null: the dataset's meta.style (else vi)
   baselines: [expert, bc, speed_risk, idle, random]   # also: caution (plan with -risk only). With expert: every policy's headway W1, lane-change gap and agreement to it; bc: behaviour cloning fitted on the run's training split
   record: true      # one episode of the learned policy as a TensorBoard video

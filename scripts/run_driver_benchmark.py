@@ -92,15 +92,19 @@ def make_policy(kind: str, style: str, seed: int, settings, runs_dir: str):
     from deep_irl.eval.driving import baseline_policy, reward_fn
 
     if kind == "learned":
+        from omegaconf import OmegaConf
+
         from deep_irl.app.common import load_trained
+        from deep_irl.app.evaluate import learned_driving
         from deep_irl.envs.highway import DRIVER_FEATURE_NAMES
 
-        model, _ = load_trained(
+        model, run_cfg = load_trained(
             Path(runs_dir) / f"highway_drivers_{style}_s{seed}",
             len(DRIVER_FEATURE_NAMES),
             feature_names=list(DRIVER_FEATURE_NAMES),
         )
-        return TTCPlanner(reward_fn(model), settings), model
+        choice, cost = learned_driving(OmegaConf.create({}), run_cfg)  # the run's own driving block
+        return TTCPlanner(reward_fn(model), settings, choice=choice, collision_cost=cost), model
     if kind == "bc":
         from deep_irl.eval.driving import ClassifierPolicy
 
@@ -127,6 +131,11 @@ def check_run_speeds(rd: Path) -> None:
             f"{rd} was trained with data.target_speeds={have} (null: before the setting existed, "
             f"20/25/30 m/s), not {list(DRIVER_TARGET_SPEEDS)}: use a fresh --runs-dir"
         )
+    if data.get("speed_labels") != "layer":
+        raise SystemExit(
+            f"{rd} was trained on speed decisions labelled by the threshold rule (before data.speed_labels), "
+            "not by the lattice layer (docs/highway.md): use a fresh --runs-dir"
+        )
     rules = (data.get("collisions") or "terminal", data.get("lane_changes") or "any")
     if rules != (DRIVER_COLLISIONS, DRIVER_LANE_CHANGES):
         raise SystemExit(
@@ -149,6 +158,13 @@ def cell_path(job: dict) -> Path:
         f"d{job['density']}_{job['kind']}_{style}_s{job['seed']}_e{job['first']}+{job['count']}"
         f"_m{job['max_steps']}_v{speeds}_c{settings.collisions}_l{settings.lane_changes}"
     )
+    if (
+        job["kind"] == "learned"
+    ):  # the preset's driving block (experiment=highway_drivers) is part of the cell
+        from deep_irl.app.train import compose_config
+
+        d = compose_config(["experiment=highway_drivers"]).driving
+        key += f"_p{d.choice}{float(d.collision_cost):g}_labels-layer"
     return Path(job["runs_dir"]) / "cells" / f"{key}.pkl"
 
 

@@ -18,6 +18,7 @@ from deep_irl.envs.demos import (  # noqa: E402
     DRIVER_TARGET_SPEEDS,
     collect_style,
     drive_style,
+    relabel_speed_layers,
     style_settings,
     target_speeds_of,
 )
@@ -33,22 +34,23 @@ from deep_irl.envs.traffic import HEADWAY_MAX_S  # noqa: E402
 F = {name: k for k, name in enumerate(DRIVER_FEATURE_NAMES)}
 
 
-def snap(lane: int = 1, target: int = 1, speed: float = 25.0) -> EgoSnapshot:
-    return EgoSnapshot(lane=lane, target_lane=target, speed=speed)
+def snap(lane: int = 1, target: int = 1, layer: int = 2) -> EgoSnapshot:
+    return EgoSnapshot(lane=lane, target_lane=target, speed_index=layer)
 
 
 # ---------------------------------------------------------------------- the mapping, by rule
 def test_mapping_rules():
     assert meta_action(snap(), snap(target=0)) == MappedDecision(LANE_LEFT)
     assert meta_action(snap(), snap(target=2)) == MappedDecision(LANE_RIGHT)
-    assert meta_action(snap(), snap(speed=26.0)) == MappedDecision(FASTER)
-    assert meta_action(snap(), snap(speed=24.0)) == MappedDecision(SLOWER)
-    assert meta_action(snap(), snap(speed=25.9)) == MappedDecision(IDLE)
-    # lane change and speed change in one step: the lane change wins, flagged ambiguous
-    assert meta_action(snap(), snap(target=0, speed=23.0)) == MappedDecision(LANE_LEFT, ambiguous=True)
+    # speed: the change of the lattice speed layer over the step, not of the speed inside a layer
+    assert meta_action(snap(), snap(layer=3)) == MappedDecision(FASTER)
+    assert meta_action(snap(), snap(layer=1)) == MappedDecision(SLOWER)
+    assert meta_action(snap(), snap(layer=2)) == MappedDecision(IDLE)
+    # lane change and a change of layer in one step: the lane change wins, flagged ambiguous
+    assert meta_action(snap(), snap(target=0, layer=1)) == MappedDecision(LANE_LEFT, ambiguous=True)
     # FASTER at the lattice's top speed is not available there: IDLE, flagged
     av = np.array([True, True, True, False, True])
-    assert meta_action(snap(), snap(speed=27.0), av) == MappedDecision(IDLE, unavailable=True)
+    assert meta_action(snap(), snap(layer=3), av) == MappedDecision(IDLE, unavailable=True)
 
 
 # ---------------------------------------------------------------------- the mapping, on scenes
@@ -77,8 +79,11 @@ def mapped_step(env) -> MappedDecision:
 
 
 def test_free_road_accelerates_to_faster():
+    """25 -> 30 m/s desired: IDM accelerates, IDLE while inside the 25 m/s layer, FASTER in the step
+    that takes it past 27.5 m/s (the layer rule), and never SLOWER."""
     env = scene([])
-    assert mapped_step(env).action == FASTER  # 25 -> 30 m/s desired: IDM accelerates > 1 m/s in 1 s
+    acts = [mapped_step(env).action for _ in range(3)]
+    assert acts[0] == IDLE and FASTER in acts and SLOWER not in acts, acts
     env.close()
 
 
@@ -196,6 +201,39 @@ def test_collected_dataset_validates(tmp_path):
     type(ds).load(tmp_path / "d.npz").validate()
 
 
+def test_relabelling_speed_layers_reproduces_the_collected_labels():
+    """scripts/migrate_speed_labels.py's rule: from each root's speed layer and the next one's, the
+    speed decisions of a fresh collection (labelled by the layer rule as it drove) come back
+    exactly, from labels wiped to IDLE, for every decision but an episode's last."""
+    base = EXPERT_SETTINGS.replace(max_steps=12)
+    ds, _ = collect_style("aggressive", [0.6, 1.0], episodes=1, seed=5, base=base)
+    assert ds.meta["speed_labels"] == "layer"
+    truth = [int(a[0]) for a in ds.actions]
+    speed_moves = [k for k, a in enumerate(truth) if a in (FASTER, SLOWER)]
+    assert speed_moves, "the episodes should change speed layer at least once"
+    for k, a in enumerate(truth):
+        if a in (FASTER, SLOWER):
+            ds.actions[k] = np.array([IDLE])
+            ds.trajectories[k] = np.array(
+                [ds.trajectories[k][0], ds.next_state[ds.traj_map[k]][ds.trajectories[k][0], IDLE]]
+            )
+    counts = relabel_speed_layers(ds)
+    ds.validate()
+    ep = np.asarray(ds.extras["episode"]) * 10 + np.asarray(ds.extras["density"] * 10).round().astype(int)
+    last = np.r_[ep[1:] != ep[:-1], True]
+    got = [int(a[0]) for a in ds.actions]
+    assert [g for g, z in zip(got, last, strict=True) if not z] == [
+        t for t, z in zip(truth, last, strict=True) if not z
+    ]
+    assert counts["kept_last"] == int(last.sum()) and counts["changed"] == sum(
+        not last[k] for k in speed_moves
+    )
+    for k in range(len(ds.actions)):  # each path's second node is its action's successor
+        m, root = ds.traj_map[k], ds.trajectories[k][0]
+        if len(ds.trajectories[k]) > 1:
+            assert ds.trajectories[k][1] == ds.next_state[m][root, got[k]]
+
+
 # ---------------------------------------------------------------------- train + drive, end to end
 def test_tiny_train_and_drive_end_to_end(tmp_path, capsys, caplog):
     """experiment=highway_drivers trains a few steps on the shipped IDM data, then deep-irl-eval
@@ -237,6 +275,8 @@ def test_tiny_train_and_drive_end_to_end(tmp_path, capsys, caplog):
     with caplog.at_level(logging.INFO):
         metrics = run_eval(ecfg)
     progress = [r.getMessage() for r in caplog.records if r.getMessage().startswith("driving ")]
+    # the preset's own driving block: greedy, with the fixed collision cost
+    assert any("drives with choice=greedy, collision_cost=10" in r.getMessage() for r in caplog.records)
     for policy in ("learned", "expert", "bc", "speed_risk"):  # a progress line per policy while it drives
         assert any(m.startswith(f"driving {policy}: 1/1 episodes") for m in progress), progress
     assert {
@@ -264,11 +304,11 @@ def test_behaviour_cloning_picks_available_actions_and_fits_the_data():
     from deep_irl.training.bc import dataset_inputs, predict_actions, train_classifier
 
     ds = load_dataset(resolve_path("pkg://datasets/highway_idm.npz")).subset(range(200))
-    model = train_classifier(ds, seed=0, steps=60)
+    model = train_classifier(ds, seed=0, steps=300)
     x, av, y = dataset_inputs(ds)
     pred = predict_actions(model, x, av)
     assert av[np.arange(len(pred)), pred].all()
-    assert np.mean(pred == y) >= np.mean(y == IDLE) - 1e-9  # at least the majority class
+    assert np.mean(pred == y) > np.mean(y == IDLE)  # better than the majority class (0.955 against 0.91)
 
 
 def test_eval_drives_with_the_datasets_target_speeds():
@@ -399,6 +439,53 @@ def test_loader_refuses_a_dataset_with_another_lattice_rule(tmp_path, key, drive
         load_data(cfg)
     cfg.data[key] = other
     assert len(load_data(cfg)) == len(ds)
+
+
+def test_loader_refuses_a_driver_dataset_with_threshold_speed_labels(tmp_path):
+    """data.speed_labels mirrors drivers.SPEED_LABELS; a file from before meta.speed_labels (the
+    +/- 1 m/s threshold rule) is refused with the file, the rule and the fix, and loads once the
+    config says its rule; the shipped files carry the layer labels."""
+    from deep_irl.app.common import load_data
+    from deep_irl.app.train import compose_config
+    from deep_irl.data import DatasetError
+    from deep_irl.envs.drivers import SPEED_LABELS
+
+    assert compose_config(["experiment=highway_drivers"]).data.speed_labels == SPEED_LABELS == "layer"
+    ds, _ = collect_style("idm", [0.6], episodes=1, seed=0, base=EXPERT_SETTINGS.replace(max_steps=2))
+    ds.meta = {k: v for k, v in ds.meta.items() if k != "speed_labels"}
+    path = tmp_path / "highway_old_labels.npz"
+    ds.save(path)
+    cfg = compose_config(["experiment=highway_drivers", f"data.path={path}", "data.densities=[0.6]"])
+    with pytest.raises(
+        DatasetError, match=r"highway_old_labels\.npz.*'threshold'.*deep-irl-collect style=idm"
+    ):
+        load_data(cfg)
+    cfg.data.speed_labels = "threshold"
+    assert len(load_data(cfg)) == len(ds)
+    shipped = compose_config(["experiment=highway_drivers", "data.style=defensive"])
+    assert load_data(shipped).meta["speed_labels"] == "layer"
+
+
+def test_learned_driving_settings_come_from_the_command_then_the_run():
+    from omegaconf import OmegaConf
+
+    from deep_irl.app.evaluate import learned_driving
+
+    run = OmegaConf.create({"driving": {"choice": "sample", "collision_cost": 10.0}})
+    unset = OmegaConf.create({"choice": None, "collision_cost": None})
+    assert learned_driving(unset, run) == ("sample", 10.0)
+    assert learned_driving(OmegaConf.create({"choice": "greedy", "collision_cost": 0}), run) == (
+        "greedy",
+        0.0,
+    )
+    assert learned_driving(unset, OmegaConf.create({})) == ("greedy", 0.0)  # runs from before the block
+
+
+def test_eval_refuses_a_bad_driving_choice_or_cost():
+    from deep_irl.app.config import EVAL_RULES
+
+    assert EVAL_RULES["driving.choice"]("argmax") and EVAL_RULES["driving.choice"]("sample") is None
+    assert EVAL_RULES["driving.collision_cost"](-1.0) and EVAL_RULES["driving.collision_cost"](None) is None
 
 
 def test_caution_baseline_plans_with_minus_risk_only():

@@ -261,6 +261,45 @@ def test_reward_fn_planner_equals_expert_for_the_env_reward(fast_env):
         TTCPlanner(lambda f: np.zeros(3))(fast_env)
 
 
+def _speed_minus_risk(f: np.ndarray) -> np.ndarray:
+    return f[:, F["speed"]] - 2.0 * f[:, F["risk"]] + 0.3 * f[:, F["lane"]]
+
+
+def test_sampling_planner_draws_from_the_maxent_root_policy(fast_env):
+    """choice="sample": the root policy of soft value iteration (0 where unavailable, its mode the
+    greedy action as the reward is scaled up), drawn with the seed reset per episode."""
+    from deep_irl.envs.policies import root_policy
+
+    lat = build_lattice(fast_env)
+    r = _speed_minus_risk(lat.features).astype(np.float64)
+    p = root_policy(lat, r)
+    assert p.shape == (5,) and p.sum() == pytest.approx(1.0, abs=1e-12)
+    assert np.all(p[~lat.available[lat.root]] == 0) and np.all(p[lat.available[lat.root]] > 0)
+    cold = root_policy(lat, 1e3 * r)
+    assert int(np.argmax(cold)) == plan_root(lat, 1e3 * r).action and cold.max() > 0.99
+    planner = TTCPlanner(_speed_minus_risk, choice="sample")
+    planner.reset(3)
+    draws = [planner.decide(fast_env).action for _ in range(400)]  # the same scene: the same p
+    np.testing.assert_allclose(np.bincount(draws, minlength=5) / 400, p, atol=0.08)
+    planner.reset(3)
+    assert [planner.decide(fast_env).action for _ in range(20)] == draws[:20]
+    with pytest.raises(ValueError, match="choice must be one of greedy, sample"):
+        TTCPlanner(_speed_minus_risk, choice="argmax")
+
+
+def test_collision_cost_is_subtracted_on_predicted_collision_nodes(fast_env):
+    lat = build_lattice(fast_env)
+    base = TTCPlanner(_speed_minus_risk).reward(lat)
+    costly = TTCPlanner(_speed_minus_risk, collision_cost=10.0).reward(lat)
+    np.testing.assert_allclose(costly, base - 10.0 * lat.features[:, F["collision"]], rtol=0, atol=1e-12)
+    # the expert plans with the env's own reward, untouched
+    np.testing.assert_array_equal(
+        TTCPlanner(None, collision_cost=10.0).reward(lat), TTCPlanner(None).reward(lat)
+    )
+    with pytest.raises(ValueError, match="collision_cost must be a finite cost >= 0"):
+        TTCPlanner(_speed_minus_risk, collision_cost=-1.0)
+
+
 # ---------------------------------------------------------------------- collection and evaluation
 def test_collected_decisions_round_trip(tmp_path):
     import collect_highway

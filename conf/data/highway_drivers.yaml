@@ -16,3 +16,6 @@ collisions: absorbing     # the lattices' collision rule the file must have been
                          # absorbs the path until the horizon. Mirrors deep_irl.envs.demos.DRIVER_COLLISIONS
 lane_changes: root        # the lattices' lane-change rule (meta.lane_changes; LANE_CHANGE_RULES): a path changes
                          # lane at the root only. Mirrors deep_irl.envs.demos.DRIVER_LANE_CHANGES
+speed_labels: layer       # how the drivers' speed decisions are labelled (meta.speed_labels; deep_irl.envs.drivers
+                         # .meta_action): FASTER / SLOWER where the ego's lattice speed layer changed over the
+                         # step. Mirrors deep_irl.envs.drivers.SPEED_LABELS; files before it (threshold) are refused

@@ -54,6 +54,7 @@ SETTING_KEYS = {
     "target_speeds": "data.target_speeds",
     "collisions": "data.collisions",
     "lane_changes": "data.lane_changes",
+    "speed_labels": "data.speed_labels",
     "densities": "data.densities",
     "augment": "data.augment",
     "primitives": "data.primitives",

@@ -101,7 +101,7 @@ def resolve_device(name: str, key: str = "device") -> torch.device:
 def load_data(cfg: DictConfig) -> Dataset:
     """The run's dataset file (``data.path``) with the run's dataset rules applied
     (:func:`deep_irl.data.rules.read_dataset`: ``data.max_array_gb``, ``data.target_speeds``,
-    ``data.collisions``, ``data.lane_changes``, ``data.densities``, ``data.incomplete``,
+    ``data.collisions``, ``data.lane_changes``, ``data.speed_labels``, ``data.densities``, ``data.incomplete``,
     ``data.primitives``)."""
     d = cfg.data
     speeds, densities = d.get("target_speeds"), d.get("densities")
@@ -111,6 +111,7 @@ def load_data(cfg: DictConfig) -> Dataset:
         target_speeds=None if speeds is None else list(speeds),
         collisions=d.get("collisions"),
         lane_changes=d.get("lane_changes"),
+        speed_labels=d.get("speed_labels"),
         densities=None if densities is None else list(densities),
         incomplete=str(d.get("incomplete") or "truncate"),
         primitives=resolve_path(d.primitives) if d.get("primitives") else None,

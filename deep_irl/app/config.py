@@ -18,6 +18,7 @@ from pathlib import Path
 from omegaconf import DictConfig, ListConfig, OmegaConf
 
 from deep_irl.envs.drivers import STYLES
+from deep_irl.envs.policies import CHOICES
 from deep_irl.errors import SettingError
 
 
@@ -144,6 +145,8 @@ TRAIN_RULES: dict[str, Rule] = {
     "data.incomplete": one_of("truncate", "drop", "error"),
     "data.max_array_gb": number(0.0, lo_open=True),
     "data.style": one_of(*STYLES),
+    "driving.choice": one_of(*CHOICES),
+    "driving.collision_cost": number(0.0),
     "data.densities": positive_list_or_null,
     "model.hidden": integer(1),
     "model.depth": integer(0),
@@ -206,6 +209,8 @@ EVAL_RULES: dict[str, Rule] = {
     "driving.lanes_count": integer(1, nullable=True),
     "driving.vehicles_count": integer(0, nullable=True),
     "driving.style": one_of(None, *STYLES),
+    "driving.choice": one_of(None, *CHOICES),
+    "driving.collision_cost": number(0.0, nullable=True),
 }
 
 

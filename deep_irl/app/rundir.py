@@ -83,6 +83,7 @@ DEFAULTS_OF_NEWER_KEYS = {
     "data.incomplete": "truncate",
     "overwrite": False,
     "data.windows": None,  # whole maps (before windows existed)
+    "data.speed_labels": None,  # not checked (before data.speed_labels existed)
 }
 
 

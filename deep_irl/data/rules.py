@@ -32,6 +32,9 @@ INCOMPLETE_RULES = ("truncate", "drop", "error")
 #: LANE_CHANGE_RULES), each with the value of files that predate it.
 LATTICE_RULES: dict[str, str] = {"collisions": "terminal", "lane_changes": "any"}
 RECOLLECT = "deep-irl-collect"  # the command that rebuilds driving datasets (docs/highway.md)
+#: How a driver-model dataset labels speed decisions (deep_irl.envs.drivers.meta_action), with the
+#: value of files that predate ``meta.speed_labels``; ``planner``: the vi expert's own choices.
+SPEED_LABELS_BEFORE = "threshold"
 
 
 def read_dataset(
@@ -41,12 +44,14 @@ def read_dataset(
     target_speeds: Sequence[float] | None = None,
     collisions: str | None = None,
     lane_changes: str | None = None,
+    speed_labels: str | None = None,
     densities: Sequence[float] | None = None,
     incomplete: str = "truncate",
     primitives: str | os.PathLike | None = None,
 ) -> Dataset:
     """The dataset at ``path`` with the rules above applied. ``target_speeds``, ``collisions``,
     ``lane_changes``: what a driving dataset must have been collected with (None: not checked);
+    ``speed_labels``: how a driver model's speed decisions must be labelled (None: not checked);
     ``densities``: keep only the decisions collected at these ``vehicles_density`` values;
     ``primitives``: a pose-lattice dataset's paths driven with this primitive file instead of its
     own (:func:`use_primitives`)."""
@@ -57,6 +62,8 @@ def read_dataset(
     if target_speeds is not None:
         check_target_speeds(ds, [float(v) for v in target_speeds])
     check_lattice_rules(ds, {"collisions": collisions, "lane_changes": lane_changes})
+    if speed_labels is not None:
+        check_speed_labels(ds, str(speed_labels))
     if densities is not None:
         ds = select_densities(ds, [float(d) for d in densities])
     return apply_incomplete(ds, incomplete)
@@ -135,6 +142,24 @@ def check_lattice_rules(ds: Dataset, wanted: dict[str, str | None]) -> None:
                 f"with {key}={have}.",
                 (key,),
             )
+
+
+def check_speed_labels(ds: Dataset, want: str) -> None:
+    """Refuse a driver-model dataset whose speed decisions were labelled by another rule than
+    ``want`` (``meta.speed_labels``; files before it: the +/- 1 m/s ``threshold`` rule): its FASTER
+    / SLOWER would not be the lattice's one-layer moves (docs/highway.md). The ``vi`` expert's
+    files (its own lattice choices) are not checked."""
+    meta = ds.meta or {}
+    if meta.get("style") in (None, "vi") or meta.get("speed_labels") == "planner":
+        return
+    have = str(meta.get("speed_labels") or SPEED_LABELS_BEFORE)
+    if have != want:
+        raise DatasetError(
+            f"{ds.source}: its speed decisions were labelled by the {have!r} rule (meta.speed_labels), "
+            f"but speed_labels={want}. Recollect it with `{RECOLLECT} style={meta.get('style')}` "
+            f"(docs/highway.md), or train on it as it is with speed_labels={have}.",
+            ("speed_labels",),
+        )
 
 
 def use_primitives(ds: Dataset, path: str | os.PathLike) -> Dataset:

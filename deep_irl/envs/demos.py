@@ -20,6 +20,7 @@ import numpy as np
 from deep_irl.data import TTCLatticeDataset
 from deep_irl.envs.drivers import (
     DRIVER_MODELS,
+    SPEED_LABELS,
     STYLES,
     EgoSnapshot,
     driver_class,
@@ -29,7 +30,11 @@ from deep_irl.envs.drivers import (
 from deep_irl.envs.highway import (
     ACTION_NAMES,
     EXPERT_SETTINGS,
+    FASTER,
     IDLE,
+    LANE_LEFT,
+    LANE_RIGHT,
+    SLOWER,
     HighwaySettings,
     TTCLattice,
     settings_lattice,
@@ -233,6 +238,7 @@ def collect_style(
         "keep_crashed": keep_crashed,
         "crashed_seeds": crashed_eps,
         "mapping": "deep_irl.envs.drivers.meta_action (docs/highway.md)",
+        "speed_labels": SPEED_LABELS if style in DRIVER_MODELS else "planner",
         "ambiguous_rate": summary["ambiguous_rate"],
         "unavailable_rate": summary["unavailable_rate"],
         "docs": "docs/highway.md",
@@ -328,3 +334,45 @@ class RecordingExpert:
         self._pending = None
         self.lattices.append(lat)
         self.actions.append(meta_action(before, EgoSnapshot.of(env), lat.available[lat.root]).action)
+
+
+def relabel_speed_layers(ds: TTCLatticeDataset) -> dict[str, int]:
+    """Relabel a driver-model dataset labelled under the earlier speed rule (a forward-speed change
+    of +/- 1 m/s per step) by the layer rule of :func:`~deep_irl.envs.drivers.meta_action`, in
+    place, without driving again: a decision that is not a lane change becomes FASTER / SLOWER /
+    IDLE by the change of speed layer from its lattice's root to the next decision's root in the
+    same episode (``extras.speed_index``), which is the ego's layer after the step; a lane change
+    keeps its label (its ``ambiguous`` flag is recomputed). An episode's last decision has no next
+    root and keeps its label. Returns counts: ``changed``, ``kept_last`` (last decisions kept),
+    ``unavailable`` (a layer move the root does not offer, labelled IDLE)."""
+    ex = ds.extras
+    episode = np.asarray(ex["episode"])
+    density = np.asarray(ex["density"])
+    layer = np.asarray(ex["speed_index"])
+    counts = {"changed": 0, "kept_last": 0, "unavailable": 0}
+    amb = np.asarray(ex.get("ambiguous", np.zeros(len(ds.actions), bool))).copy()
+    for k in range(len(ds.actions)):
+        last = k + 1 >= len(ds.actions) or episode[k + 1] != episode[k] or density[k + 1] != density[k]
+        if last:
+            counts["kept_last"] += 1
+            continue
+        d_layer = int(layer[k + 1]) - int(layer[k])
+        old = int(ds.actions[k][0])
+        if old in (LANE_LEFT, LANE_RIGHT):
+            amb[k] = d_layer != 0
+            continue
+        new = FASTER if d_layer > 0 else SLOWER if d_layer < 0 else IDLE
+        m, root = int(ds.traj_map[k]), int(ds.trajectories[k][0])
+        if not ds.available[m][root, new]:
+            new = IDLE
+            counts["unavailable"] += 1
+        amb[k] = False
+        if new != old:
+            counts["changed"] += 1
+            ds.actions[k] = np.array([new], dtype=np.int64)
+            if len(ds.trajectories[k]) > 1:
+                ds.trajectories[k] = np.array([root, ds.next_state[m][root, new]], dtype=np.int64)
+    if "ambiguous" in ex:
+        ex["ambiguous"] = amb
+    ds.meta = {**dict(ds.meta or {}), "speed_labels": SPEED_LABELS}
+    return counts

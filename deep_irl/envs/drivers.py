@@ -11,10 +11,15 @@ The model decides continuously (an acceleration and a target lane at every simul
 decision between two policy steps is read off what the vehicle did (:func:`meta_action`):
 
 1. target lane: ``target_lane_index[2]`` after minus before; < 0: LANE_LEFT, > 0: LANE_RIGHT;
-2. otherwise speed: the forward-speed change over the step; >= +``threshold``: FASTER,
-   <= -``threshold``: SLOWER, else IDLE (``SPEED_THRESHOLD`` = 1 m/s per policy step);
-3. a lane change *and* a speed change beyond the threshold in the same step: the lane change wins
-   and the decision is flagged ``ambiguous``;
+2. otherwise speed: the lattice speed layer the ego ends the step in (``speed_index``, the
+   nearest target speed to its forward speed) against the one it started in; higher: FASTER,
+   lower: SLOWER, the same: IDLE. This is the move the decision made on the lattice
+   (FASTER / SLOWER are one speed layer there), so the label and the lattice agree: an earlier
+   rule (``"threshold"``: +/- 1 m/s of speed change per step) labelled a driver braking gently
+   inside its layer SLOWER, and the learned reward then found slowing down a rare, costly act
+   and drove into slower leaders at density 1.5 (docs/highway_results.md);
+3. a lane change *and* a change of speed layer in the same step: the lane change wins and the
+   decision is flagged ``ambiguous``;
 4. an action the lattice does not allow at the root (FASTER at its top speed, SLOWER at its
    bottom speed) becomes IDLE, flagged ``unavailable``.
 
@@ -44,8 +49,9 @@ STYLES: tuple[str, ...] = ("idm", "aggressive", "defensive", "vi")
 """Every expert style: the three driver models and ``vi``, the project's lattice value-iteration
 expert (kept for comparison)."""
 
-SPEED_THRESHOLD = 1.0
-"""m/s of forward-speed change over one policy step that counts as FASTER / SLOWER."""
+SPEED_LABELS = "layer"
+"""How the drivers' speed decisions are labelled (:func:`meta_action`), recorded as
+``meta.speed_labels``: ``layer`` (the change of the ego's lattice speed layer over the step)."""
 
 DESIRED_SPEED = 30.0
 """m/s: the driver models' target speed (the lattice's top speed), the same for every style, so
@@ -110,7 +116,7 @@ class EgoSnapshot:
 
     lane: int
     target_lane: int
-    speed: float
+    speed_index: int
 
     @classmethod
     def of(cls, env: Any) -> EgoSnapshot:
@@ -118,7 +124,7 @@ class EgoSnapshot:
         return cls(
             lane=int(ego.lane_index[2]),
             target_lane=int(ego.target_lane_index[2]),
-            speed=float(ego.speed * np.cos(ego.heading)),
+            speed_index=int(ego.speed_index),
         )
 
 
@@ -128,7 +134,7 @@ class MappedDecision:
 
     Attributes:
         action: the meta-action (highway-env's index).
-        ambiguous: a lane change and a speed change beyond the threshold in the same step.
+        ambiguous: a lane change and a change of speed layer in the same step.
         unavailable: the raw action was not available at the lattice root and became IDLE.
     """
 
@@ -141,18 +147,16 @@ def meta_action(
     before: EgoSnapshot,
     after: EgoSnapshot,
     available: np.ndarray | None = None,
-    threshold: float = SPEED_THRESHOLD,
 ) -> MappedDecision:
     """The meta-action that best describes what the ego did from ``before`` to ``after``.
 
     Args:
         before / after: the ego at two consecutive policy steps.
         available: bool (5,) the actions the lattice allows at the root (None: all).
-        threshold: m/s of speed change that counts as FASTER / SLOWER.
     """
     d_lane = after.target_lane - before.target_lane
-    d_speed = after.speed - before.speed
-    speed_act = FASTER if d_speed >= threshold else SLOWER if d_speed <= -threshold else IDLE
+    d_layer = after.speed_index - before.speed_index
+    speed_act = FASTER if d_layer > 0 else SLOWER if d_layer < 0 else IDLE
     if d_lane != 0:
         action = LANE_LEFT if d_lane < 0 else LANE_RIGHT
         ambiguous = speed_act != IDLE

@@ -119,7 +119,8 @@ def drive_policy(
     ``episode_lengths``, ``mean_length``, ``crashed`` (per episode), ``action_histogram`` (name ->
     count), ``action_share``, ``lane_changes_per_km`` (changes of the ego's lane id, over the
     distance driven), ``lane_share`` (share of steps ending in each lane, left-most first),
-    ``headways`` (every finite leader headway after a step, s), ``mean_headway``, ``wall_s``, and
+    ``headways`` (every finite leader headway after a step, s), ``mean_headway``,
+    ``episode_headways`` (each episode's mean headway, nan without a leader), ``wall_s``, and
     the totals behind the means (``steps``, ``lane_changes``, ``distance_km``), so that
     :func:`merge_drives` can join drives of consecutive seed ranges exactly.
     """
@@ -160,6 +161,10 @@ def drive_policy(
     lanes = np.concatenate([r["lanes"][1:] for r in records]).astype(np.int64)
     headways = np.concatenate([r["headways"] for r in records])
     headways = headways[np.isfinite(headways)]
+    per_episode = [np.asarray(r["headways"], dtype=np.float64) for r in records]
+    per_episode = [
+        float(h[np.isfinite(h)].mean()) if np.isfinite(h).any() else float("nan") for h in per_episode
+    ]
     return {
         "episodes": episodes,
         "seed": seed,
@@ -178,6 +183,7 @@ def drive_policy(
         "lane_share": (np.bincount(lanes, minlength=n_lanes) / len(lanes)).tolist(),
         "headways": headways.tolist(),
         "mean_headway": float(headways.mean()) if len(headways) else float("nan"),
+        "episode_headways": per_episode,
         "wall_s": time.perf_counter() - t0,
         "steps": int(sum(lengths)),
         "lane_changes": int(changes),
@@ -231,6 +237,7 @@ def merge_drives(parts: list[dict]) -> dict:
         "lane_share": (lanes / steps).tolist(),
         "headways": headways,
         "mean_headway": float(np.mean(headways)) if len(headways) else float("nan"),
+        "episode_headways": [x for p in parts for x in p.get("episode_headways", [])],
         "wall_s": sum(p["wall_s"] for p in parts),
         "steps": steps,
         "lane_changes": changes,
@@ -408,18 +415,23 @@ def closed_loop(
     settings=None,
     style: str = "vi",
     classifier=None,
+    choice: str = "greedy",
+    collision_cost: float = 0.0,
 ) -> dict:
     """Drive ``episodes`` seeded episodes with each policy; returns {policy: metrics} (crash rate,
     mean return under the env's reward, mean speed, right-lane share, lane changes per km, ...;
     :func:`drive_policy`). ``settings``: the environment (None: the VI expert's);
     ``style``: whose driver model the ``expert`` baseline is; ``classifier``: the behaviour
-    cloning model the ``bc`` baseline drives. With the expert among the baselines every policy
+    cloning model the ``bc`` baseline drives; ``choice`` and ``collision_cost``: how the learned
+    reward's planner picks its action and its fixed collision cost (:class:`TTCPlanner`). With the expert among the baselines every policy
     also gets its ``headway_w1``, ``lane_change_gap`` (:func:`against_expert`) and ``agreement``
     with the expert's decisions on the expert's own states (:func:`agreement`)."""
     from deep_irl.envs.demos import STYLES, RecordingExpert
 
     settings = EXPERT_SETTINGS if settings is None else settings
-    policies = {"learned": TTCPlanner(reward_fn(model), settings)}
+    policies = {
+        "learned": TTCPlanner(reward_fn(model), settings, choice=choice, collision_cost=collision_cost)
+    }
     for name in baselines:
         if name == "bc":
             if classifier is None:
@@ -444,10 +456,13 @@ def closed_loop(
     return {name: {k: v for k, v in res.items() if not isinstance(v, list)} for name, res in full.items()}
 
 
-def record_learned_episode(model: RewardNet, seed: int = 1000, settings=None) -> np.ndarray:
+def record_learned_episode(
+    model: RewardNet, seed: int = 1000, settings=None, choice: str = "greedy", collision_cost: float = 0.0
+) -> np.ndarray:
     """(T, H, W, 3) uint8 frames of one episode driven by the learned reward."""
     settings = EXPERT_SETTINGS if settings is None else settings
-    return record_episode(TTCPlanner(reward_fn(model), settings), seed=seed, settings=settings)
+    policy = TTCPlanner(reward_fn(model), settings, choice=choice, collision_cost=collision_cost)
+    return record_episode(policy, seed=seed, settings=settings)
 
 
 def _spearman(x: np.ndarray, y: np.ndarray) -> float:
