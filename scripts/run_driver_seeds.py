@@ -18,7 +18,7 @@ planner with the untuned reward speed - risk. Checked per (style, seed), at the 
     python scripts/run_driver_seeds.py --render                           # the table from the cells
 
 Every cell (policy, style, seed, density) is a JSON file under ``<out>/cells`` and is reused; the
-page section goes to ``<out>/driver_seeds.md``, the summary to ``<out>/driver_seeds.json``.
+page section goes to ``<out>/driver_seeds_e<eval seed>_<learned cells>.md``, the summary beside it as JSON.
 """
 
 from __future__ import annotations
@@ -171,7 +171,7 @@ def summarise(out: Path, args) -> dict:
             eb = [h for h in db["episode_headways"] if np.isfinite(h)]
             diff = da["mean_headway"] - db["mean_headway"]
             spread = float(max(np.std(ea), np.std(eb)))
-            clear = abs(diff) > spread
+            clear = bool(abs(diff) > spread)
             for seed in args.seeds:
                 la = load(out, learned, a, seed, d0, args)["mean_headway"]
                 lb = load(out, learned, b, seed, d0, args)["mean_headway"]
@@ -183,9 +183,11 @@ def summarise(out: Path, args) -> dict:
                         "spread": spread,
                         "clear": clear,
                         "learned_diff": la - lb,
-                        "ok": (not clear) or np.sign(la - lb) == np.sign(diff),
+                        "ok": bool((not clear) or np.sign(la - lb) == np.sign(diff)),
                     }
                 )
+    for r in rows:
+        r.update({k: bool(v) for k, v in r.items() if k.startswith("ok_")})
     ok = {k: all(r[k] for r in rows) for k in ("ok_crash", "ok_crash_hi", "ok_w1", "ok_lc")}
     ok["order"] = all(o["ok"] for o in order)
     return {
@@ -195,41 +197,59 @@ def summarise(out: Path, args) -> dict:
         "densities": args.densities,
         "eval_seed": args.eval_seed,
         "episodes": args.episodes,
+        "learned": learned,
     }
 
 
 def render(summary: dict, args) -> str:
     d0, d_hi = summary["densities"][0], summary["densities"][-1]
+    hi = d_hi != d0
     yes = {True: "yes", False: "**no**"}
+    head = f"| style | seed | crash {d0}: learned / driver / BC / speed-risk |"
+    head += f" crash {d_hi}: learned / BC / driver |" if hi else ""
+    head += " headway W1: learned / BC / speed-risk | lane changes/km: learned / driver / BC |"
+    head += (
+        " mean headway: learned / driver | crash |" + (" crash hi |" if hi else "") + " W1 | lane changes |"
+    )
     lines = [
-        f"Evaluation seeds {args.eval_seed}..{args.eval_seed + args.episodes - 1} ({args.episodes} episodes a cell, "
-        f"never used before), density {d0}" + (f" and {d_hi}" if d_hi != d0 else "") + ". Made by "
+        f"Evaluation seeds {args.eval_seed}..{args.eval_seed + args.episodes - 1} ({args.episodes} episodes a cell), "
+        f"density {d0}" + (f" and {d_hi}" if hi else "") + f"; learned: `{summary['learned']}`. Made by "
         f"`OMP_NUM_THREADS=1 python scripts/run_driver_seeds.py --eval-seed {args.eval_seed} --episodes "
-        f"{args.episodes} --densities {' '.join(map(str, summary['densities']))} --workers 2`.",
+        f"{args.episodes} --densities {' '.join(map(str, summary['densities']))}"
+        + (f" --choice {args.choice}" if args.choice else "")
+        + (f" --collision-cost {args.collision_cost:g}" if args.collision_cost is not None else "")
+        + " --workers 2`.",
         "",
-        f"| style | seed | crash {d0}: learned / driver / BC / speed-risk | crash {d_hi}: learned / BC / driver "
-        f"| headway W1: learned / BC / speed-risk | lane changes/km: learned / driver / BC | mean headway: learned / driver "
-        "| crash | crash hi | W1 | lane changes |",
-        "|---|---|---|---|---|---|---|---|---|---|---|",
+        head,
+        "|" + "---|" * (head.count("|") - 1),
     ]
     for r in summary["rows"]:
-        lines.append(
+        line = (
             f"| {r['style']} | {r['seed']} | {r['crash']:.3f} / {r['crash_driver']:.3f} / {r['crash_bc']:.3f} / "
-            f"{r['crash_speed_risk']:.3f} | {r.get('crash_hi', float('nan')):.3f} / {r.get('crash_hi_bc', float('nan')):.3f} / "
-            f"{r.get('crash_hi_driver', float('nan')):.3f} | {r['w1']:.3f} / {r['w1_bc']:.3f} / {r['w1_speed_risk']:.3f} | "
-            f"{r['lc']:.2f} / {r['lc_driver']:.2f} / {r['lc_bc']:.2f} | {r['headway']:.2f} / {r['headway_driver']:.2f} | "
-            f"{yes[r['ok_crash']]} | {yes[r['ok_crash_hi']]} | {yes[r['ok_w1']]} | {yes[r['ok_lc']]} |"
+            f"{r['crash_speed_risk']:.3f} |"
         )
+        if hi:
+            line += f" {r['crash_hi']:.3f} / {r['crash_hi_bc']:.3f} / {r['crash_hi_driver']:.3f} |"
+        line += (
+            f" {r['w1']:.3f} / {r['w1_bc']:.3f} / {r['w1_speed_risk']:.3f} | {r['lc']:.2f} / {r['lc_driver']:.2f} / "
+            f"{r['lc_bc']:.2f} | {r['headway']:.2f} / {r['headway_driver']:.2f} | {yes[r['ok_crash']]} |"
+        )
+        line += f" {yes[r['ok_crash_hi']]} |" if hi else ""
+        line += f" {yes[r['ok_w1']]} | {yes[r['ok_lc']]} |"
+        lines.append(line)
     for style in args.styles:
         rs = [r for r in summary["rows"] if r["style"] == style]
-        lines.append(
-            f"| {style} | mean | {np.mean([r['crash'] for r in rs]):.3f} | "
-            f"{np.mean([r.get('crash_hi', np.nan) for r in rs]):.3f} | {np.mean([r['w1'] for r in rs]):.3f} | "
-            f"{np.mean([r['lc'] for r in rs]):.2f} | {np.mean([r['headway'] for r in rs]):.2f} | | | | |"
+        line = f"| {style} | mean | {np.mean([r['crash'] for r in rs]):.3f} |"
+        line += f" {np.mean([r['crash_hi'] for r in rs]):.3f} |" if hi else ""
+        line += (
+            f" {np.mean([r['w1'] for r in rs]):.3f} | {np.mean([r['lc'] for r in rs]):.2f} | "
+            f"{np.mean([r['headway'] for r in rs]):.2f} |" + " |" * (4 if hi else 3)
         )
+        lines.append(line)
     lines += [
         "",
-        "The styles' order by mean headway (learned, per seed), where the drivers' difference exceeds its spread:",
+        "The styles' order by mean headway (learned, per seed), where the drivers' difference exceeds its "
+        "spread (the larger std of the two drivers' per-episode mean headways):",
         "",
         "| pair | drivers' difference (s) | spread (s) | clear | seed | learned difference (s) | same order |",
         "|---|---|---|---|---|---|---|",
@@ -290,8 +310,9 @@ def main(argv: list[str] | None = None) -> None:
             for line in pool.map(drive_cell, todo):
                 print(line, flush=True)
     summary = summarise(out, args)
-    (out / "driver_seeds.json").write_text(json.dumps(summary, indent=1))
-    (out / "driver_seeds.md").write_text(render(summary, args))
+    name = f"driver_seeds_e{args.eval_seed}_{summary['learned']}"
+    (out / f"{name}.json").write_text(json.dumps(summary, indent=1))
+    (out / f"{name}.md").write_text(render(summary, args))
     print(render(summary, args))
     print("targets met:", summary["ok"])
 
