@@ -103,7 +103,7 @@ def make_policy(kind: str, style: str, seed: int, settings, runs_dir: str):
             len(DRIVER_FEATURE_NAMES),
             feature_names=list(DRIVER_FEATURE_NAMES),
         )
-        choice, cost = learned_driving(OmegaConf.create({}), run_cfg)  # the run's own driving block
+        choice, cost = learned_driving(OmegaConf.create(preset_driving()), run_cfg)
         return TTCPlanner(reward_fn(model), settings, choice=choice, collision_cost=cost), model
     if kind == "bc":
         from deep_irl.eval.driving import ClassifierPolicy
@@ -112,6 +112,17 @@ def make_policy(kind: str, style: str, seed: int, settings, runs_dir: str):
     if kind == "expert":
         return RecordingExpert(style, settings), None
     return baseline_policy(kind, settings, style, seed), None
+
+
+@functools.cache
+def preset_driving() -> dict:
+    """The preset's driving block (experiment=highway_drivers: choice, collision_cost): every
+    learned cell is driven with it, whatever the run recorded, and keyed by it."""
+    from omegaconf import OmegaConf
+
+    from deep_irl.app.train import compose_config
+
+    return OmegaConf.to_container(compose_config(["experiment=highway_drivers"]).driving)
 
 
 def check_run_speeds(rd: Path) -> None:
