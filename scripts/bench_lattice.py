@@ -218,7 +218,8 @@ def main(argv=None) -> int:
         default=["eager"],
         choices=["eager", "log", "compile"],
         help="eager: the default planner (partition form); log: log space forced (the recursion "
-        "used before the partition form covered lattices); compile: eager with torch.compile",
+        "used before the partition form covered lattices); compile: the compiled lattice kernels "
+        "(planner.compile=true, deep_irl.planning.lattice_kernels)",
     )
     ap.add_argument("--floor", action="store_true", help="time the compiled fused floor (module docstring)")
     ap.add_argument("--json", help="write the result here")

@@ -102,3 +102,107 @@ def test_compiled_on_cuda_matches_cpu_eager():
     gpu = _run(mdp.to("cuda"), reward.cuda(), start.cuda(), 32, True, reach_goal=True)
     for a, b in zip(gpu[1:], cpu[1:], strict=True):
         assert _rel(a.cpu(), b) < 1e-5
+
+
+def _lattice_problem(seed: int, batch: int, dtype, stay: bool, size=(9, 10), radius: float = 1.0):
+    """``batch`` random maps (9 x 10) on an 8-heading lattice (straight and turns of one heading), goal
+    cells, a state-action reward, a start pose on a state of each map."""
+    from deep_irl.mdp import StateLatticeMDP, generate_primitives
+
+    rng = np.random.default_rng(seed)
+    passable = rng.random((batch, *size)) > 0.12
+    passable[:, 3:6, 3:7] = True
+    goal_cells = torch.from_numpy((rng.random((batch, *size)) < 0.05) & passable)
+    prims = generate_primitives(8, radius, 0.5, turns=(1,), reverse=False)
+    mdp = StateLatticeMDP(torch.from_numpy(passable), prims, goal_cells=goal_cells, stay=stay)
+    reward = -(0.1 + torch.from_numpy(rng.random((batch, mdp.n_actions, *mdp.state_shape)))).to(dtype)
+    start = torch.zeros(batch, *mdp.state_shape, dtype=dtype)
+    for b in range(batch):
+        live = (mdp.state_mask[b] & ~mdp.terminal[b]).nonzero()
+        start[(b, *live[len(live) // 2].tolist())] = 1.0
+    return mdp, reward, start
+
+
+def _lattice_run(mdp, reward, start, horizon, compile_, memory_gb=None):
+    plan = soft_value_iteration(mdp, reward, horizon=horizon, compile=compile_, memory_gb=memory_gb)
+    d = expected_visitation(plan, start)
+    sa = expected_visitation(plan, start, per_action=True)
+    r = reward.clone().requires_grad_(True)
+    expert = sa.detach() * 0.5
+    loss = maxent_loss(mdp, r, expert, start, horizon=horizon, compile=compile_, memory_gb=memory_gb)
+    loss.backward()
+    return plan, d, sa, r.grad
+
+
+@pytest.mark.filterwarnings("ignore:the planner needs")
+@pytest.mark.parametrize("stay", [False, True])
+def test_compiled_lattice_matches_eager(stay):
+    """The lattice's fused kernels (deep_irl.planning.lattice_kernels), compiled against eager:
+    values, state and per-action visitations and the MaxEnt gradient (float32 to 1e-5
+    relative), with goal cells, blocks of offsets (T > 8) and a memory budget small enough to
+    force checkpoints (the segments recomputed from them)."""
+    mdp, reward, start = _lattice_problem(7, 3, torch.float32, stay)
+    T = 21
+    slice_gb = mdp.batch_size * mdp.n_headings * (9 + 2 * mdp.margin) * (10 + 2 * mdp.margin) * 4 / 2**30
+    for memory_gb in (None, 6 * slice_gb):
+        eager = _lattice_run(mdp, reward, start, T, False, memory_gb)
+        comp = _lattice_run(mdp, reward, start, T, True, memory_gb)
+        assert comp[0].method == eager[0].method == "partition"
+        assert comp[0].compile is True and eager[0].compile is False
+        if memory_gb is not None:
+            assert comp[0].z.stride is not None  # checkpoints, not every slice
+        live = mdp.state_mask
+        for t in (0, 9, T - 1):
+            assert _rel(comp[0].state_values(t)[live], eager[0].state_values(t)[live]) < 1e-5
+        for a, b in zip(comp[1:], eager[1:], strict=True):
+            assert _rel(a, b) < 1e-5
+    if stay:
+        return
+    # Another map size and another primitive set (a wider turn: other offsets, as many moves per
+    # heading): the same compiled kernels, no new graph (the geometry is dynamic).
+    from torch._dynamo.utils import counters
+
+    before = counters["stats"]["unique_graphs"]
+    mdp, reward, start = _lattice_problem(9, 2, torch.float32, stay, size=(12, 8), radius=1.5)
+    eager = _lattice_run(mdp, reward, start, T, False)
+    comp = _lattice_run(mdp, reward, start, T, True)
+    for a, b in zip(comp[1:], eager[1:], strict=True):
+        assert _rel(a, b) < 1e-5
+    assert counters["stats"]["unique_graphs"] == before
+
+
+@pytest.mark.skipif(not torch.cuda.is_available(), reason="no CUDA device on this machine")
+@pytest.mark.filterwarnings("ignore:the planner needs")
+def test_compiled_lattice_on_cuda_matches_cpu_eager():
+    """The lattice kernels compiled for CUDA (Triton) against eager on the CPU."""
+    mdp, reward, start = _lattice_problem(7, 2, torch.float32, True)
+    cpu = _lattice_run(mdp, reward, start, 21, False)
+    gpu = _lattice_run(mdp.to("cuda"), reward.cuda(), start.cuda(), 21, True)
+    for a, b in zip(gpu[1:], cpu[1:], strict=True):
+        assert _rel(a.cpu(), b) < 1e-5
+
+
+def test_auto_keeps_small_lattices_eager():
+    """Under "auto" a pose lattice compiles from AUTO_MIN_LATTICE_CELLS poses only; below, it keeps
+    the MDP's own eager operators (not the fused layout)."""
+    n = ck.AUTO_MIN_LATTICE_CELLS
+    assert ck.resolve("auto", n - 1, min_cells=n) is False and ck.resolve("auto", n, min_cells=n) is True
+    mdp, reward, _ = _lattice_problem(7, 1, torch.float32, False)
+    plan = soft_value_iteration(mdp, reward, horizon=5)
+    assert plan.compile is False and not plan.z.recursion.lattice
+
+
+@pytest.mark.filterwarnings("ignore:the planner needs")
+def test_lattice_layout_matches_dense_reference_float64():
+    """The lattice's compiled kernels on their flat padded layout in float64 against log space, to
+    1e-9 (the dense-reference tests cover log space and the partition form further)."""
+    mdp, reward, start = _lattice_problem(8, 2, torch.float64, True)
+    part = soft_value_iteration(mdp, reward, horizon=19, memory_gb=1e-4, compile=True)
+    log = soft_value_iteration(mdp, reward, horizon=19, method="log")
+    assert part.method == "partition" and part.z.stride is not None
+    live = mdp.state_mask
+    assert _rel(part.state_values(0)[live], log.state_values(0)[live]) < 1e-9
+    assert part.compile is True and part.z.recursion.lattice  # the fused layout, compiled
+    sa_p = expected_visitation(part, start, per_action=True)
+    sa_l = expected_visitation(log, start, per_action=True)
+    assert _rel(sa_p, sa_l) < 1e-9

@@ -7,8 +7,9 @@ The ``compile`` setting (``soft_value_iteration(compile=...)``, ``PlannerSpec.co
 * ``True``: the fused step kernels compiled with inductor (C++ on a CPU, Triton on a GPU);
 * ``"auto"`` (the default of ``planner.compile`` and ``PlannerSpec``): compiled where it pays,
   i.e. for problems of at least :data:`AUTO_MIN_CELLS` cells (states over the batch) per step on
-  the fused paths (grids in the partition form), eager below that and everywhere else (log space,
-  tables, pose lattices).
+  grids, :data:`AUTO_MIN_LATTICE_CELLS` poses on pose lattices, on the fused paths (the partition form:
+  :mod:`deep_irl.planning.grid_kernels`, :mod:`deep_irl.planning.lattice_kernels`), eager below
+  that and everywhere else (log space, tables).
   A small map's step is a few dozen microseconds of op dispatch either way, and the compiler's
   warm-up (docs/planner.md) would never be paid back there.
 
@@ -39,6 +40,11 @@ import torch
 #: is repaid after some 40 calls; at a quarter of that size (this threshold) after some 160, i.e.
 #: within a training run's first few hundred steps. Smaller problems stay eager.
 AUTO_MIN_CELLS = 1 << 16
+#: The same on a pose lattice (poses over the batch, B K H W). Measured (docs/planner.md): at
+#: N = 128, K = 16, B = 8 (2.1M poses) compiling saves about 3 s per call of 512 steps (7.7 s
+#: eager, 4.7 s compiled) after a warm-up of 21-42 s; the saving scales with the poses, so at 2^20
+#: poses the warm-up is repaid after some 30 calls, and far later below.
+AUTO_MIN_LATTICE_CELLS = 1 << 20
 
 COMPILE_MODES = (True, False, "auto")
 
@@ -52,15 +58,16 @@ def check_mode(compile) -> None:
         raise ValueError(f"compile must be True, False or 'auto', got {compile!r}")
 
 
-def resolve(compile, cells: int, fused: bool = True) -> bool:
+def resolve(compile, cells: int, fused: bool = True, min_cells: int = AUTO_MIN_CELLS) -> bool:
     """Whether to run compiled kernels: ``compile`` True / False as given, ``"auto"`` by size
-    (``cells`` = states over the batch per step) on the fused paths only (``fused``)."""
+    (``cells`` = states over the batch per step, at least ``min_cells``) on the fused paths only
+    (``fused``)."""
     check_mode(compile)
     if compile is True:
         return True
     if compile is False or not fused or _BROKEN:
         return False
-    return cells >= AUTO_MIN_CELLS
+    return cells >= min_cells
 
 
 def _fresh(fn: Callable) -> Callable:

@@ -32,9 +32,11 @@ over the map that also finds the next divisor (and the range check's minimum) as
 reduction. The forward pass runs in q_t = d_t / Y_t, where m_t cancels the same way.
 
 Each step is one fused weighted sum: the grid stencil kernels (:mod:`deep_irl.planning.grid_kernels`,
-compiled into one loop per step where it pays, :mod:`deep_irl.planning.compiled`) or the MDP's
-own ``expect_sum`` / ``push_weighted`` (one multiply-add per motion primitive on a state lattice,
-a gather on a tabular MDP).
+compiled into one loop per step where it pays, :mod:`deep_irl.planning.compiled`), the pose
+lattice's kernels on the same kind of flat padded layout (:mod:`deep_irl.planning.lattice_kernels`,
+one shifted view per motion primitive, one compiled loop per heading range; where compiled), or the
+MDP's own ``expect_sum`` / ``push_weighted`` (an eager pose lattice: one multiply-add per
+primitive; a tabular MDP: a gather).
 
 Memory (:mod:`deep_irl.planning.checkpoints`): within a budget ``memory_gb`` the backward pass keeps
 every k-th Z slice with its block's offsets (a checkpoint); the forward pass recomputes one
@@ -56,6 +58,7 @@ import torch.nn.functional as F
 from deep_irl.mdp import GridMDP, StateLatticeMDP, TabularMDP
 from deep_irl.planning import compiled as ck
 from deep_irl.planning import grid_kernels as gk
+from deep_irl.planning import lattice_kernels as lk
 from deep_irl.planning.bellman import MDPLike, is_state_reward
 from deep_irl.planning.checkpoints import SegmentCache, checkpoint_stride, checkpoint_times
 from deep_irl.planning.forward import forward
@@ -124,8 +127,12 @@ class _Recursion:
 
     On a grid every per-cell tensor of the recursion is kept zero-padded and flattened per map,
     (B, P) with P = (H + 2)(W + 2) (edge weights (A, B, P), offsets (B, P) float64), each a
-    tensor of its own: the layout of the fused kernels (:mod:`deep_irl.planning.grid_kernels`). ``compile``: the setting
-    (True, False or "auto"); ``self.compiled``: what it resolved to for this problem.
+    tensor of its own: the layout of the fused kernels (:mod:`deep_irl.planning.grid_kernels`).
+    A compiled pose lattice is kept the same way (``self.fused``), padded by ``mdp.margin``,
+    P = K Hp Wp, with one weight plane per move, (M, B, Hp Wp) (:mod:`deep_irl.planning.lattice_kernels`);
+    an eager one keeps the MDP's own (B, K, H, W) layout and operators.
+    ``compile``: the setting (True, False or "auto"); ``self.compiled``: what it resolved to for
+    this problem.
     """
 
     def __init__(self, mdp: MDPLike, reward: torch.Tensor, horizon: int, compile) -> None:
@@ -137,8 +144,16 @@ class _Recursion:
         self.device = mask.device
         live = mask & ~mdp.terminal
         self.grid = grid = isinstance(mdp, GridMDP)
+        pose_lattice = isinstance(mdp, StateLatticeMDP)
         self.compile = compile
-        self.compiled = ck.resolve(compile, mask.numel(), fused=grid)
+        self.min_cells = ck.AUTO_MIN_LATTICE_CELLS if pose_lattice else ck.AUTO_MIN_CELLS
+        self.compiled = ck.resolve(
+            compile, mask.numel(), fused=grid or pose_lattice, min_cells=self.min_cells
+        )
+        # A pose lattice takes the fused kernels' flat layout only when they are compiled: eager,
+        # the MDP's own operators are faster than the layout's eager kernels (15-35%, measured).
+        self.lattice = lattice = pose_lattice and self.compiled
+        self.fused = grid or lattice  # the flat padded layout of the fused kernels
         self.state_reward = state_reward = is_state_reward(mdp, reward)
         if state_reward:
             rmax = reward.masked_fill(~mask, float("-inf")).reshape(B, -1).amax(1)
@@ -149,6 +164,8 @@ class _Recursion:
                 bshape
             )  # log exp(r(g) - rmax)
             base = None if grid else (mdp.available & live.unsqueeze(1)).to(dtype)
+            if lattice:  # the state weight of the source pose goes into the edge weights
+                base = base * self.w_live.unsqueeze(1)
         else:
             # exp(r(s, a)) on the actions a live state can choose; a terminal state's arrival value is 0.
             avail = mdp.available & live.unsqueeze(1)
@@ -175,11 +192,39 @@ class _Recursion:
             self.goal_log = _flat(self.goal_log)
             self.terminal = _flat(mdp.terminal, False)
             self.steps = gk.GridSteps(self.moves, self.Wp, self.has_goals, self.compiled, compile)
+        elif lattice:
+            K, H, W = mdp.state_shape
+            m = self.margin = mdp.margin
+            self.Wp = W + 2 * m
+            self.pad_shape = (B, K, H + 2 * m, W + 2 * m)
+            self.slice_shape = (B, K * (H + 2 * m) * (W + 2 * m))
+            self.lmoves = lk.lattice_moves(mdp)
+            self.geo = lk.geometry(self.lmoves, K)
+            self.base = lk.move_planes(base, self.lmoves, m)  # block 0: E_i = the weights of move i
+            self.pen = _flat_poses(pen, float("inf"), m)
+            self.goal_log = _flat_poses(self.goal_log.expand(mask.shape), 0.0, m)
+            self.terminal = _flat_poses(mdp.terminal, False, m)
+            self.steps = self.lattice_steps(self.compiled, compile)
         else:
             self.base = base
             self.pen = pen
             self.terminal = mdp.terminal
             self.slice_shape = (B, *mdp.pad_states(mask[:1].to(dtype)).shape[1:])
+
+    def lattice_steps(self, use_compiled: bool, mode) -> lk.LatticeSteps:
+        """A lattice's step kernels, compiled or eager."""
+        Hp, Wp = self.pad_shape[-2:]
+        return lk.LatticeSteps(self.geo, Hp, Wp, self.margin, self.has_goals, use_compiled, mode)
+
+    def flat_index(self, state: torch.Tensor) -> torch.Tensor:
+        """Flat state indices in the kernels' flat padded layout (grids and lattices)."""
+        if self.grid:
+            W = self.mdp.state_shape[-1]
+            return ((state // W) + 1) * self.Wp + (state % W) + 1
+        _, H, W = self.mdp.state_shape
+        Hp, Wp, m = self.pad_shape[-2], self.Wp, self.margin
+        k, r, c = state // (H * W), (state // W) % H, state % W
+        return (k * Hp + r + m) * Wp + c + m
 
     # ------------------------------------------------------------------ slices
     @property
@@ -194,11 +239,15 @@ class _Recursion:
         if self.grid:
             Hp, Wp = self.pad_shape[-2:]
             return zp.view(*zp.shape[:-1], Hp, Wp)[..., 1:-1, 1:-1]
+        if self.lattice:
+            K, Hp, Wp = self.pad_shape[1:]
+            m = self.margin
+            return zp.view(*zp.shape[:-1], K, Hp, Wp)[..., m : Hp - m, m : Wp - m]
         return _interior(self.mdp, zp)
 
     def offsets_view(self, o: torch.Tensor) -> torch.Tensor:
         """Offsets as (B, *state) (a grid keeps them flat and padded)."""
-        return self.interior(o) if self.grid else o
+        return self.interior(o) if self.fused else o
 
     def flat(self, zp: torch.Tensor) -> torch.Tensor:
         """A grid slice as the kernels' flat (B, P) tensor (how a grid stores them)."""
@@ -215,6 +264,12 @@ class _Recursion:
                 e = self.pad_shape[-1] + 1
                 x[:, :e].zero_()
                 x[:, -e:].zero_()
+            elif self.lattice:  # per heading, what its range leaves out
+                K, Hp, Wp = self.pad_shape[1:]
+                e = self.margin * (Wp + 1)
+                planes = x.view(-1, K, Hp * Wp)
+                planes[..., :e].zero_()
+                planes[..., Hp * Wp - e :].zero_()
             elif self.mdp.margin:
                 m = self.mdp.margin
                 for border in (x[..., :m, :], x[..., -m:, :], x[..., :, :m], x[..., :, -m:]):
@@ -223,14 +278,14 @@ class _Recursion:
         return out
 
     def zero_offsets(self) -> torch.Tensor:
-        shape = self.slice_shape if self.grid else self.mask.shape
+        shape = self.slice_shape if self.fused else self.mask.shape
         return torch.zeros(shape, dtype=torch.float64, device=self.device)
 
     def top(self, zp: torch.Tensor) -> _Cursor:
         """The cursor at T: Z_T = 1 on the states (grid: 0 off them; other MDPs: 1 everywhere, as
         no weight reads non-states)."""
         z = self.interior(zp)
-        if self.grid:
+        if self.fused:
             zp.zero_()  # the pad columns too (the kernels read them, times a weight of 0)
             z.copy_(self.mask)
         else:
@@ -253,13 +308,16 @@ class _Recursion:
 
     @property
     def _gshape(self) -> tuple[int, ...]:
-        return (self.B, 1) if self.grid else self.bshape
+        return (self.B, 1) if self.fused else self.bshape
 
     def weights_from_offsets(self, o: torch.Tensor) -> torch.Tensor:
         """E_a(s) = base_a(s) exp(o(next_a(s)) - o(s)): the edge weights of a block with offsets o
         (what the in-place renewals of the backward pass arrive at, to float rounding)."""
         if self.grid:
             return gk.weights_from_offsets(self.base, o, self.moves, self.Wp)
+        if self.lattice:
+            Hp, Wp = self.pad_shape[-2:]
+            return lk.weights_from_offsets(self.base, o, self.geo, Hp, Wp, self.margin)
         diff = self.mdp.expect(o) - o.unsqueeze(1)  # (B, A, *state)
         e = torch.exp(diff.masked_fill(self.base == 0, 0.0)).to(self.dtype)
         return e.mul_(self.base)
@@ -285,7 +343,7 @@ class _Recursion:
         ``keep_offsets(j)``. ``probe(t, y_t, o, m_t)`` sees every new slice.
         """
         mdp, B, bshape, dtype = self.mdp, self.B, self.bshape, self.dtype
-        T, grid, has_goals = self.T, self.grid, self.has_goals
+        T, grid, has_goals = self.T, self.fused, self.has_goals  # grid: the fused kernels' path
         weights, j, o = cur.weights, cur.j, cur.o
         zp, goal_ref, goal_block = cur.zp, cur.goal_ref, cur.goal_block
         ok = torch.ones(B, dtype=torch.bool, device=self.device) if main else None
@@ -533,7 +591,12 @@ class PartitionPlan(SoftPlan):
     def visitation(
         self, starts: Starts, per_action: bool = False, *, tol=1e-10, max_iter=100_000, compile=False
     ):
-        use = self.compile if compile is False else ck.resolve(compile, self.mdp.state_mask.numel())
+        R = self.z.recursion
+        use = (
+            self.compile
+            if compile is False
+            else ck.resolve(compile, self.mdp.state_mask.numel(), R.fused, R.min_cells)
+        )
         with torch.no_grad():
             out = _visitation(self, starts, per_action, use)
         if self.fallback is not None:
@@ -553,13 +616,20 @@ def move_weights(mdp: GridMDP, dtype: torch.dtype) -> torch.Tensor:
     return w
 
 
-def _flat(x: torch.Tensor, value: float | bool = 0.0) -> torch.Tensor:
-    """(..., H, W) -> (..., (H + 2)(W + 2)): zero-padded (or ``value``) by one cell, flattened:
-    the grid kernels' layout (a tensor of its own, not a view)."""
+def _flat(x: torch.Tensor, value: float | bool = 0.0, pad: int = 1) -> torch.Tensor:
+    """(..., H, W) -> (..., (H + 2 pad)(W + 2 pad)): padded with zeros (or ``value``) by ``pad``
+    cells, flattened: the fused kernels' layout (a tensor of its own, not a view; a lattice
+    then merges its headings, :func:`_flat_poses`)."""
     H, W = x.shape[-2:]
-    out = x.new_full((*x.shape[:-2], (H + 2) * (W + 2)), value)
-    out.view(*x.shape[:-2], H + 2, W + 2)[..., 1:-1, 1:-1].copy_(x)
+    Hp, Wp = H + 2 * pad, W + 2 * pad
+    out = x.new_full((*x.shape[:-2], Hp * Wp), value)
+    out.view(*x.shape[:-2], Hp, Wp)[..., pad : Hp - pad, pad : Wp - pad].copy_(x)
     return out
+
+
+def _flat_poses(x: torch.Tensor, value: float | bool, pad: int) -> torch.Tensor:
+    """(B, K, H, W) -> (B, K Hp Wp): a lattice's per-pose tensor in the lattice kernels' layout."""
+    return _flat(x, value, pad).view(x.shape[0], -1)
 
 
 def _interior(mdp: MDPLike, xp: torch.Tensor) -> torch.Tensor:
@@ -696,19 +766,23 @@ def _visitation(plan: PartitionPlan, starts: Starts, per_action: bool, compile: 
     from its own block's weights; inside it the weights are renewed back block by block
     (E_old = E_new Z(s) / Z(s + m_a)). The pass is linear in the start mass (signed masses are fine).
     """
-    if not isinstance(plan.mdp, GridMDP):
-        return _visitation_successors(plan, starts, per_action)
     mdp, z = plan.mdp, plan.z
     R = z.recursion
+    if not R.fused:
+        return _visitation_successors(plan, starts, per_action)
     mode = "auto" if R.compile == "auto" else compile
-    steps = R.steps if compile == R.compiled else gk.GridSteps(R.moves, R.Wp, R.has_goals, compile, mode)
-    B, dtype, T, Wp = mdp.batch_size, plan.reward.dtype, plan.horizon, R.Wp
-    H, W = mdp.state_shape
+    if compile == R.compiled:
+        steps = R.steps
+    elif R.lattice:
+        steps = R.lattice_steps(compile, mode)
+    else:
+        steps = gk.GridSteps(R.moves, R.Wp, R.has_goals, compile, mode)
+    B, dtype, T = mdp.batch_size, plan.reward.dtype, plan.horizon
     total = torch.zeros(R.slice_shape, dtype=dtype, device=mdp.device)
     q = [torch.zeros_like(total) for _ in range(2)]
     inv = [row.clone() for row in z.inv_norm]  # fresh (B,) tensors: one storage offset for the kernels
     entering = _entering(starts)
-    flat_index = ((starts.state // W) + 1) * Wp + (starts.state % W) + 1
+    flat_index = R.flat_index(starts.state)
 
     def inject(t: int, qt: torch.Tensor) -> None:
         """d_t += the start mass entering at t: q_t += w / Y_t, total += w."""
@@ -738,7 +812,10 @@ def _visitation(plan: PartitionPlan, starts: Starts, per_action: bool, compile: 
 
     sa = None
     if per_action:
-        sa = torch.zeros((B, mdp.n_actions, H, W), dtype=dtype, device=mdp.device)
+        if R.lattice:  # one plane per move (lattice_kernels.action_mass)
+            sa = torch.zeros_like(R.base)
+        else:
+            sa = torch.zeros((B, mdp.n_actions, *mdp.state_shape), dtype=dtype, device=mdp.device)
     now = 0
     inject(0, q[0])
     for t in range(T):
@@ -747,13 +824,19 @@ def _visitation(plan: PartitionPlan, starts: Starts, per_action: bool, compile: 
             break
         E = weights(t)
         if per_action:
-            sa.add_(_grid_action_mass(plan, R, t, q[now], E))
+            if R.lattice:
+                yn = R.flat(z.padded(t + 1))
+                steps.action_mass(q[now], E, yn, inv[t + 1], sa, z.opens(t))
+            else:
+                sa.add_(_grid_action_mass(plan, R, t, q[now], E))
             if last:
                 break
         yn = R.flat(z.padded(t + 1))
         steps.fwd_step(q[now], E, yn, inv[t + 1], q[1 - now], total, z.opens(t))
         now = 1 - now
         inject(t + 1, q[now])
+    if per_action and R.lattice:
+        return lk.unplane(sa, R.lmoves, mdp.n_actions, mdp.state_shape, R.margin)
     return sa if per_action else R.interior(total)
 
 
@@ -776,7 +859,7 @@ def _grid_action_mass(plan: PartitionPlan, R: _Recursion, t: int, q: torch.Tenso
 
 
 def _visitation_successors(plan: PartitionPlan, starts: Starts, per_action: bool) -> torch.Tensor:
-    """The forward pass on lattices and tables: the MDP's ``push_weighted`` per step, with the
+    """The forward pass on tables: the MDP's ``push_weighted`` per step, with the
     edge weights renewed at each block boundary from the stored Z (the inverse of the backward
     pass's renewal: W_old(s, a) = W_new(s, a) Z(s) / Z(next_a(s))), starting each segment from its
     own block's weights."""
