@@ -182,6 +182,22 @@ def test_compiled_lattice_on_cuda_matches_cpu_eager():
         assert _rel(a.cpu(), b) < 1e-5
 
 
+@pytest.mark.filterwarnings("ignore:the planner needs")
+def test_lattice_kernels_run_eagerly_too():
+    """The lattice's per-heading kernels uncompiled (what runs where compiling fails) give the
+    compiled plan's visitations, its checkpointed segments recomputed by them."""
+    mdp, reward, start = _lattice_problem(5, 2, torch.float32, True)
+    slice_gb = mdp.batch_size * mdp.n_headings * (9 + 2 * mdp.margin) * (10 + 2 * mdp.margin) * 4 / 2**30
+    plan = soft_value_iteration(mdp, reward, horizon=21, compile=True, memory_gb=6 * slice_gb)
+    assert plan.z.stride is not None
+    compiled = expected_visitation(plan, start, per_action=True)
+    plan = soft_value_iteration(mdp, reward, horizon=21, compile=True, memory_gb=6 * slice_gb)
+    R = plan.z.recursion
+    R.steps = R.lattice_steps(False, False)
+    assert not R.steps.compiled
+    assert _rel(expected_visitation(plan, start, per_action=True), compiled) < 1e-5
+
+
 def test_auto_keeps_small_lattices_eager():
     """Under "auto" a pose lattice compiles from AUTO_MIN_LATTICE_CELLS poses only; below, it keeps
     the MDP's own eager operators (not the fused layout)."""
