@@ -339,7 +339,12 @@ def floor_case(case: dict) -> dict:
     compiled, 2T steps: what T value steps + T visitation steps cannot go below; ``floor9`` /
     ``floor5`` with per-cell weights per move as the partition form's steps read them, ``plain9``
     / ``plain5`` with one weight per move, the least any stencil step does) and the planner
-    eager and compiled (values + visitations; forward + gradient compiled), median of ``reps``."""
+    eager and compiled (values + visitations; forward + gradient compiled).
+
+    Every variant is timed once per round, ``reps`` rounds, so each round's ratios compare runs
+    made seconds apart: this VM's speed drifts by up to 1.5x over minutes, and timing one variant's
+    repetitions after another's put that drift into the ratios. Times are medians over rounds;
+    ratios (``ratios``) are medians of the per-round ratios."""
     from deep_irl.mdp import MOVES_4, MOVES_8, GridMDP
     from deep_irl.planning import compiled as ck
     from deep_irl.planning import expected_visitation, maxent_loss, soft_value_iteration
@@ -351,17 +356,9 @@ def floor_case(case: dict) -> dict:
     T = 2 * n
     passable, reward, start = benchmark_maps(case["family"], n, batch)
     out = {**case, "horizon": T}
-
-    def median(fn) -> float:
-        ts = []
-        for _ in range(reps):
-            t0 = time.perf_counter()
-            fn()
-            ts.append(time.perf_counter() - t0)
-        return float(np.median(ts))
-
     Wp = n + 2
     P = (n + 2) * Wp
+    runs = {}
     kinds = (("floor9", MOVES_8, True), ("floor5", MOVES_4, True), ("plain9", MOVES_8, False))
     for name, moves, per_cell in kinds + (("plain5", MOVES_4, False),):
         E = torch.rand(len(moves), batch, P) if per_cell else torch.rand(len(moves)) / len(moves)
@@ -381,7 +378,7 @@ def floor_case(case: dict) -> dict:
         t0 = time.perf_counter()
         run()
         out[f"{name}_warmup_s"] = time.perf_counter() - t0
-        out[f"{name}_s"] = median(run)
+        runs[name] = run
     mdp = GridMDP(passable, 8, invalid="stay")
     expert = start * float(T)
 
@@ -395,13 +392,34 @@ def floor_case(case: dict) -> dict:
         maxent_loss(mdp, r, expert, start, horizon=T, compile=compile_).backward()
 
     forward(False)
-    out["eager_s"] = median(lambda: forward(False))
     t0 = time.perf_counter()
     forward(True)
     forward_grad(True)
     out["compile_warmup_s"] = time.perf_counter() - t0
-    out["compiled_s"] = median(lambda: forward(True))
-    out["compiled_grad_s"] = median(lambda: forward_grad(True))
+    forward(True)
+    forward_grad(True)  # the first calls after compiling are slower (allocations): untimed
+    runs["eager"] = lambda: forward(False)
+    runs["compiled"] = lambda: forward(True)
+    runs["compiled_grad"] = lambda: forward_grad(True)
+    times: dict[str, list[float]] = {k: [] for k in runs}
+    for _ in range(reps):
+        for name, fn in runs.items():
+            t0 = time.perf_counter()
+            fn()
+            times[name].append(time.perf_counter() - t0)
+    for name, ts in times.items():
+        out[f"{name}_s"] = float(np.median(ts))
+    out["rounds"] = times
+
+    def ratio(a: str, b: str) -> float:
+        return float(np.median(np.divide(times[a], times[b])))
+
+    out["ratios"] = {
+        "compiled_over_floor9": ratio("compiled", "floor9"),
+        "compiled_over_plain9": ratio("compiled", "plain9"),
+        "eager_over_floor9": ratio("eager", "floor9"),
+        "grad_over_fwd": ratio("compiled_grad", "compiled"),
+    }
     d_eager, d_comp = forward(False), forward(True)
     with torch.no_grad():  # the float64 plan: how far each float32 result is from exact
         d64 = expected_visitation(soft_value_iteration(mdp, reward.double(), horizon=T), start.double())
@@ -417,7 +435,8 @@ def floor_case(case: dict) -> dict:
 
 def floor_checks(limits: dict, reps: int, threads: int) -> dict:
     """Issue 28's figures: at N=128 B=16 T=256, per family, the planner as a ratio to the fused
-    9-point stencil floor of the same process (and to the exp bound); fwd+grad / fwd compiled."""
+    9-point stencil floor of the same process (and to the exp bound); fwd+grad / fwd compiled.
+    Ratios are medians of per-round ratios (:func:`floor_case`); times medians over rounds."""
     from deep_irl.testing.bench_maps import FAMILIES
 
     bound = exp_bound_seconds(128, 16, 256, limits)
@@ -434,12 +453,13 @@ def floor_checks(limits: dict, reps: int, threads: int) -> dict:
             {"mode": "floor", "n": 128, "batch": 16, "family": fam, "reps": reps, "threads": threads},
             {**os.environ, "OMP_NUM_THREADS": str(threads)},
         )
+        q = r["ratios"]
         r.update(
             exp_bound_s=bound,
-            compiled_over_floor=r["compiled_s"] / r["floor9_s"],
-            compiled_over_plain=r["compiled_s"] / r["plain9_s"],
-            eager_over_floor=r["eager_s"] / r["floor9_s"],
-            grad_over_fwd=r["compiled_grad_s"] / r["compiled_s"],
+            compiled_over_floor=q["compiled_over_floor9"],
+            compiled_over_plain=q["compiled_over_plain9"],
+            eager_over_floor=q["eager_over_floor9"],
+            grad_over_fwd=q["grad_over_fwd"],
             compiled_over_exp_bound=r["compiled_s"] / bound,
         )
         rows[fam] = r

@@ -25,6 +25,7 @@ import torch.nn.functional as F
 
 from deep_irl.mdp import GridMDP
 from deep_irl.mdp.moves import corner_mask, is_diagonal
+from deep_irl.planning import workspace as ws
 from deep_irl.planning.cache import mdp_cache
 
 # A finite stand-in for -inf: CPU kernels (eager exp, inductor's generated loops) are many
@@ -338,7 +339,7 @@ def renew_back_eager(E, yt, E_out, moves, Wp: int):
 def weights_from_offsets(base: torch.Tensor, o: torch.Tensor, moves, Wp: int) -> torch.Tensor:
     """E_a(s) = base_a(s) exp(o(s + m_a) - o(s)) as flat padded (A, B, P) weights (zero pads)
     from flat padded float64 offsets ``o`` (B, P)."""
-    E = torch.zeros_like(base)
+    E = ws.zeros(base.shape, base.dtype, base.device)
     oc = region(o, Wp)
     for i, (dr, dc) in enumerate(moves):
         b = region(base[i], Wp)

@@ -28,6 +28,7 @@ from __future__ import annotations
 import torch
 
 from deep_irl.mdp import StateLatticeMDP
+from deep_irl.planning import workspace as ws
 
 Geo = tuple[tuple[tuple[int, int, int, int], ...], tuple[tuple[tuple[int, int, int, int], ...], ...]]
 
@@ -89,7 +90,7 @@ def weights_from_offsets(
 ) -> torch.Tensor:
     """E_i(s) = base_i(s) exp(o(end of i) - o(s)) as (M, B, Hp Wp) planes (zero pads) from flat
     padded float64 offsets ``o`` (B, K Hp Wp)."""
-    E = torch.zeros_like(base)
+    E = ws.zeros(base.shape, base.dtype, base.device)
     for k, group in enumerate(geo[0]):
         oc = at(o, k, 0, 0, Hp, Wp, m)
         for i, ke, dr, dc in group:

@@ -59,6 +59,7 @@ from deep_irl.mdp import GridMDP, StateLatticeMDP, TabularMDP
 from deep_irl.planning import compiled as ck
 from deep_irl.planning import grid_kernels as gk
 from deep_irl.planning import lattice_kernels as lk
+from deep_irl.planning import workspace as ws
 from deep_irl.planning.bellman import MDPLike, is_state_reward
 from deep_irl.planning.checkpoints import SegmentCache, checkpoint_stride, checkpoint_times
 from deep_irl.planning.forward import forward
@@ -259,7 +260,7 @@ class _Recursion:
         offset 0) at every step, and never recompiles for it (:mod:`deep_irl.planning.compiled`)."""
         out = []
         for _ in range(n):
-            x = torch.empty(self.slice_shape, dtype=self.dtype, device=self.device)
+            x = ws.empty(self.slice_shape, self.dtype, self.device)
             if self.grid:  # what the kernels' range (rows 1..H, from (1, 1) to (H, W)) leaves out
                 e = self.pad_shape[-1] + 1
                 x[:, :e].zero_()
@@ -279,7 +280,7 @@ class _Recursion:
 
     def zero_offsets(self) -> torch.Tensor:
         shape = self.slice_shape if self.fused else self.mask.shape
-        return torch.zeros(shape, dtype=torch.float64, device=self.device)
+        return ws.zeros(shape, torch.float64, self.device)
 
     def top(self, zp: torch.Tensor) -> _Cursor:
         """The cursor at T: Z_T = 1 on the states (grid: 0 off them; other MDPs: 1 everywhere, as
@@ -291,7 +292,8 @@ class _Recursion:
         else:
             z.fill_(1.0)
         goal_block = torch.exp(self.goal_log).masked_fill(~self.terminal, 0.0) if self.has_goals else None
-        return _Cursor(self.T, zp, self.base.clone(), 0, self.zero_offsets(), 0.0, goal_block)
+        weights = ws.empty(self.base.shape, self.base.dtype, self.device).copy_(self.base)
+        return _Cursor(self.T, zp, weights, 0, self.zero_offsets(), 0.0, goal_block)
 
     def resume(self, t: int, zp: torch.Tensor, o: torch.Tensor, rec: _Record) -> _Cursor:
         """The cursor at a checkpoint t (Y_t ``zp`` in the units of offsets ``o``): the edge
@@ -352,7 +354,9 @@ class _Recursion:
         # every EARLY_STOP steps for an early stop when no map is in range any more)
         lowest = torch.ones(B, dtype=dtype, device=self.device)
         inv_m = rec.norm[cur.t].reciprocal()  # the stored Y_{t+1} = m_{t+1} Z_{t+1}
-        spare = torch.zeros_like(weights) if grid else None  # the grid's renewed weights go here
+        spare = (
+            ws.zeros(weights.shape, weights.dtype, self.device) if grid else None
+        )  # the grid's renewed weights go here
         if grid:
             steps = self.steps
         for t in range(cur.t - 1, t_stop - 1, -1):
@@ -363,7 +367,7 @@ class _Recursion:
                 # A new block: absorb Z_{t+1} into per-state offsets, so that no state drifts out of
                 # range however far it falls behind the map's best over the horizon.
                 if grid:
-                    o_new = torch.zeros_like(o)
+                    o_new = ws.zeros(o.shape, o.dtype, self.device)
                     if has_goals:  # the goals' term needs the new offsets first
                         steps.absorb(self.flat(zp), o, inv_m, o_new)
                         absorbing = ()
@@ -779,7 +783,7 @@ def _visitation(plan: PartitionPlan, starts: Starts, per_action: bool, compile: 
         steps = gk.GridSteps(R.moves, R.Wp, R.has_goals, compile, mode)
     B, dtype, T = mdp.batch_size, plan.reward.dtype, plan.horizon
     total = torch.zeros(R.slice_shape, dtype=dtype, device=mdp.device)
-    q = [torch.zeros_like(total) for _ in range(2)]
+    q = [ws.zeros(R.slice_shape, dtype, mdp.device) for _ in range(2)]
     inv = [row.clone() for row in z.inv_norm]  # fresh (B,) tensors: one storage offset for the kernels
     entering = _entering(starts)
     flat_index = R.flat_index(starts.state)
@@ -797,7 +801,7 @@ def _visitation(plan: PartitionPlan, starts: Starts, per_action: bool, compile: 
 
     # the edge weights of step t's block: a segment's own, then walked back at each block boundary
     cur: dict = {"seg": None, "E": None}
-    owned = [torch.zeros_like(R.base) for _ in range(2)]
+    owned = [ws.zeros(R.base.shape, R.base.dtype, mdp.device) for _ in range(2)]
 
     def weights(t: int) -> torch.Tensor:
         seg = z.segment(t)
