@@ -80,6 +80,75 @@ def test_compiled_matches_eager(goals, reach_goal, dtypes):
         assert counters["stats"]["unique_graphs"] == before
 
 
+def _grid_run(mdp, reward, start, horizon, compile_, memory_gb):
+    plan = soft_value_iteration(mdp, reward, horizon=horizon, compile=compile_, memory_gb=memory_gb)
+    d = expected_visitation(plan, start)
+    r = reward.clone().requires_grad_(True)
+    maxent_loss(
+        mdp, r, d.detach() * 0.7, start, horizon=horizon, compile=compile_, memory_gb=memory_gb
+    ).backward()
+    return plan, d, r.grad
+
+
+@pytest.mark.filterwarnings("ignore::deep_irl.planning.checkpoints.MemoryBudgetWarning")
+def test_grouped_steps_match_eager_with_checkpoints_and_the_likelihood(monkeypatch):
+    """The compiled grid planner runs a block's plain steps GROUP to a call (grid_kernels.GROUP);
+    against eager (float32, 1e-5 relative): with every slice kept and with checkpoints (the
+    ring of slices and recomputed segments), and the likelihood's NLL and gradient (probes in the
+    backward pass, start mass entering at every step of the forward pass)."""
+    from deep_irl.planning import Trajectories
+    from deep_irl.planning import grid_kernels as gk
+    from deep_irl.planning.grid_kernels import GROUP
+    from deep_irl.planning.likelihood import finite_nll
+
+    calls = {"back_steps": 0, "fwd_steps": 0}
+
+    def counting(name):
+        inner = getattr(gk.GridSteps, name)
+
+        def counted(self, *a):
+            calls[name] += 1
+            return inner(self, *a)
+
+        return counted
+
+    for name in calls:
+        monkeypatch.setattr(gk.GridSteps, name, counting(name))
+
+    mdp, reward, start = _problem(7, 10, 12, batch=3, dtype=torch.float32, goals=False)
+    T = 5 * GROUP + 6  # groups, single steps between them, a partial block at the end
+    slice_gb = 3 * 12 * 14 * 4 / 2**30
+    for memory_gb in (None, 12 * slice_gb):
+        eager = _grid_run(mdp, reward, start, T, False, memory_gb)
+        comp = _grid_run(mdp, reward, start, T, True, memory_gb)
+        if memory_gb is not None:
+            assert comp[0].z.stride is not None
+        assert calls["back_steps"] >= 5 and calls["fwd_steps"] >= 4  # the groups ran
+        calls.update(back_steps=0, fwd_steps=0)
+        live = mdp.state_mask
+        for t in (0, 9, T - 1):
+            assert _rel(comp[0].state_values(t)[live], eager[0].state_values(t)[live]) < 1e-5
+        for a, b in zip(comp[1:], eager[1:], strict=True):
+            assert _rel(a, b) < 1e-5
+    rng = np.random.default_rng(3)
+    states, batch = [], []
+    for b in range(3):
+        cells = np.flatnonzero(mdp.state_mask[b].reshape(-1).numpy())
+        for _ in range(4):  # paths of one cell staying put: a start at every length
+            states.append([int(rng.choice(cells))] * int(rng.integers(2, T)))
+            batch.append(b)
+    demos = Trajectories.from_lists(states, batch=batch)
+    w = torch.full((len(states),), 1.0 / len(states))
+    out = []
+    for compile_ in (False, True):
+        r = reward.clone().requires_grad_(True)
+        loss = finite_nll(mdp, r, demos, w, horizon=T, compile=compile_, memory_gb=12 * slice_gb)
+        (g,) = torch.autograd.grad(loss, r)
+        out.append((loss.detach(), g))
+    assert abs(float(out[1][0] - out[0][0])) < 1e-5 * abs(float(out[0][0]))
+    assert _rel(out[1][1], out[0][1]) < 1e-5
+
+
 def test_auto_compiles_large_problems_only():
     assert ck.resolve("auto", ck.AUTO_MIN_CELLS - 1) is False
     assert ck.resolve("auto", ck.AUTO_MIN_CELLS) is True

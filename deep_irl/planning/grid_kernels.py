@@ -336,6 +336,46 @@ def renew_back_eager(E, yt, E_out, moves, Wp: int):
         torch.mul(region(E[i], Wp), shifted(r, Wp, dr, dc), out=region(E_out[i], Wp)).mul_(y)
 
 
+#: Steps per grouped call (:func:`back_steps`, :func:`fwd_steps`): a block's steps besides the one
+#: that opens it. A compiled call costs some 80 us of dynamo and wrapper time whatever its size,
+#: as much as the step itself on a 16 x 64 x 64 batch; grouping the steps of a block makes it one
+#: call instead of seven.
+GROUP = 7
+
+
+def back_steps(zp, E, inv_m, pen, outs, moves, Wp: int):
+    """``len(outs)`` backward steps (:func:`back_step`, no goals) in one call, step i reading
+    step i - 1's slice ``outs[i - 1]`` (the first ``zp``) and its divisor; returns the per-step
+    (m, min ratio), each stacked (k, B)."""
+    ms, ratios = [], []
+    z = zp
+    for out in outs:
+        m, ratio = back_step(z, E, inv_m, pen, None, None, out, moves, Wp)
+        inv_m = 1.0 / m
+        ms.append(m)
+        ratios.append(ratio)
+        z = out
+    return torch.stack(ms), torch.stack(ratios)
+
+
+def fwd_steps(qp, E, yns, scales, q_outs, total, moves, Wp: int):
+    """``len(yns)`` forward steps (:func:`fwd_step`, none opening a block) in one call: step i
+    writes q_{t+i+1} into ``q_outs[i]`` (distinct slices: the next step reads their shifted views;
+    an intermediate the compiler kept in registers was read through a pad, unvectorised, 3x
+    slower, measured), every step's d_{t+1} is added to ``total`` in order, written once."""
+    q, t = qp, region(total, Wp)
+    for yn, scale, q_out in zip(yns, scales, q_outs, strict=True):
+        p = None
+        for i, (dr, dc) in enumerate(moves):
+            v = shifted(E[i], Wp, -dr, -dc) * shifted(q, Wp, -dr, -dc)
+            p = v if p is None else p + v
+        qn = p * scale.unsqueeze(-1)
+        region(q_out, Wp).copy_(qn)
+        t = t + region(yn, Wp) * qn
+        q = q_out
+    region(total, Wp).copy_(t)
+
+
 def weights_from_offsets(base: torch.Tensor, o: torch.Tensor, moves, Wp: int) -> torch.Tensor:
     """E_a(s) = base_a(s) exp(o(s + m_a) - o(s)) as flat padded (A, B, P) weights (zero pads)
     from flat padded float64 offsets ``o`` (B, P)."""
@@ -365,6 +405,8 @@ FUSED = {
     "absorb": (absorb, absorb_eager),
     "fwd_step": (fwd_step, fwd_step_eager),
     "renew_back": (renew_back, renew_back_eager),
+    "back_steps": (back_steps, back_steps),  # (compiled only: eager runs single steps)
+    "fwd_steps": (fwd_steps, fwd_steps),
 }
 
 
@@ -397,6 +439,8 @@ class GridSteps:
         self._absorb = k("absorb")
         self._fwd = {False: k("fwd_step", False), True: k("fwd_step", True)}
         self._renew = k("renew_back")
+        self._back_steps = k("back_steps", GROUP)
+        self._fwd_steps = k("fwd_steps", GROUP)
 
     def back_step(self, zp, E, inv_m, pen, goal_block, gfac, out):
         return self._back_step(zp, E, inv_m, pen, goal_block, gfac, out, self.moves, self.Wp)
@@ -410,6 +454,14 @@ class GridSteps:
         return self._back_open(
             zp, E, planes, pen, goal_block, gfac, out, o, inv_m, o_out, self.moves, self.Wp
         )
+
+    def back_steps(self, zp, E, inv_m, pen, outs):
+        """GROUP backward steps in one call (compiled, no goals): :func:`back_steps`."""
+        return self._back_steps(zp, E, inv_m, pen, outs, self.moves, self.Wp)
+
+    def fwd_steps(self, qp, E, yns, scales, q_outs, total):
+        """GROUP forward steps in one call (compiled): :func:`fwd_steps`."""
+        self._fwd_steps(qp, E, yns, scales, q_outs, total, self.moves, self.Wp)
 
     def fwd_step(self, qp, E, yn, scale, q_out, total, opening: bool):
         self._fwd[opening](qp, E, yn, scale, q_out, total, self.moves, self.Wp, opening)

@@ -325,6 +325,11 @@ class _Recursion:
         return e.mul_(self.base)
 
     # ------------------------------------------------------------------ steps
+    def _plain(self, t: int, n: int) -> bool:
+        """Steps t, t - 1, .., t - n + 1 all run inside one block (none of them opens one)."""
+        T = self.T
+        return all(not (u < T - 1 and (T - 1 - u) % BLOCK == 0) for u in range(t, t - n, -1))
+
     def run(
         self,
         cur: _Cursor,
@@ -359,8 +364,31 @@ class _Recursion:
         )  # the grid's renewed weights go here
         if grid:
             steps = self.steps
-        for t in range(cur.t - 1, t_stop - 1, -1):
+        # Compiled grid steps without goals go GROUP at a time where a block's plain steps allow
+        # (one call instead of GROUP: each call has a fixed cost, gk.GROUP); the rest one by one.
+        grouped = self.grid and steps.compiled and not has_goals
+        t = cur.t - 1
+        while t >= t_stop:
             new_block = t < T - 1 and (T - 1 - t) % BLOCK == 0
+            if grouped and not new_block and t - gk.GROUP + 1 >= t_stop and self._plain(t, gk.GROUP):
+                outs = [slot(t - i) for i in range(gk.GROUP)]
+                if len({o.data_ptr() for o in outs} | {zp.data_ptr()}) == gk.GROUP + 1:
+                    ms, ratios = steps.back_steps(zp, weights, inv_m, self.pen, outs)
+                    ts = range(t, t - gk.GROUP, -1)
+                    rec.norm[t - gk.GROUP + 1 : t + 1] = ms.flip(0)
+                    for u in ts:
+                        rec.block[u] = rec.block_of_step[u] = j
+                    inv_m = ms[-1].reciprocal()
+                    if main:
+                        torch.minimum(lowest, ratios.amin(0), out=lowest)
+                        if any(u % EARLY_STOP == 0 for u in ts) and not bool((ok & (lowest >= tiny)).any()):
+                            return cur, torch.zeros_like(ok)  # every map is out of range already
+                    if probe is not None:
+                        for i, u in enumerate(ts):
+                            probe(u, self.interior(outs[i]), o, ms[i])
+                    zp = outs[-1]
+                    t -= gk.GROUP
+                    continue
             out = slot(t)
             zt = self.interior(out)
             if new_block:
@@ -440,6 +468,7 @@ class _Recursion:
             if probe is not None:
                 probe(t, zt, o, m)
             zp = out
+            t -= 1
         if main:
             ok &= lowest >= tiny
         return _Cursor(t_stop, zp, weights, j, o, goal_ref, goal_block), ok
@@ -539,6 +568,10 @@ class ZState:
         if j in self._kept_offsets:
             return self._kept_offsets[j]
         return self.segment(t).offsets[j]
+
+    def within_segment(self, t: int, n: int) -> bool:
+        """Steps t .. t + n - 1 read the slices of one segment (its closing checkpoint included)."""
+        return self.stride is None or self._cache.span_of(t)[1] >= t + n
 
     def opens(self, t: int) -> bool:
         """Step t opened its block (it read Z_{t+1} as 1 on the states)."""
@@ -695,7 +728,7 @@ def _plan(mdp, reward, horizon, compile, memory_gb, probes):
         keep_block = lambda j: True  # noqa: E731
     else:
         ckpt = set(checkpoint_times(T, stride))
-        ring = R.empty_slices(2)
+        ring = R.empty_slices(gk.GROUP + 1)  # a group of steps writes distinct slices
         ckpt_blocks = {block_index(c, T) for c in ckpt}
         keep_block = ckpt_blocks.__contains__
 
@@ -703,7 +736,7 @@ def _plan(mdp, reward, horizon, compile, memory_gb, probes):
             if t in ckpt:
                 kept[t] = R.empty_slices(1)[0]
                 return kept[t]
-            return ring[t % 2]
+            return ring[t % len(ring)]
 
         kept[T] = R.empty_slices(1)[0]
     cur = R.top(kept[T])
@@ -820,13 +853,36 @@ def _visitation(plan: PartitionPlan, starts: Starts, per_action: bool, compile: 
             sa = torch.zeros_like(R.base)
         else:
             sa = torch.zeros((B, mdp.n_actions, *mdp.state_shape), dtype=dtype, device=mdp.device)
+    G = gk.GROUP
+    grouped = R.grid and steps.compiled and not per_action  # GROUP steps per call (gk.GROUP)
+    scratch = R.empty_slices(G - 1) if grouped and T > G else []  # a group's intermediate q
+
+    def plain_run(t: int) -> bool:
+        """Steps t .. t + G - 1 can go in one call: none is the last or opens a block, all use
+        step t's weights and segment, and no start mass enters before the last of them."""
+        if t + G > T - 1 or not z.within_segment(t, G):
+            return False
+        b = z.block_of_step[t]
+        return all(z.block_of_step[u] == b and not z.opens(u) for u in range(t, t + G)) and not any(
+            (u + 1) in entering for u in range(t, t + G - 1)
+        )
+
     now = 0
     inject(0, q[0])
-    for t in range(T):
+    t = -1
+    while t < T - 1:
+        t += 1
         last = t == T - 1
         if last and not per_action:
             break
         E = weights(t)
+        if grouped and plain_run(t):
+            yns = [R.flat(z.padded(u + 1)) for u in range(t, t + G)]
+            steps.fwd_steps(q[now], E, yns, inv[t + 1 : t + G + 1], scratch + [q[1 - now]], total)
+            now = 1 - now
+            t += G - 1
+            inject(t + 1, q[now])
+            continue
         if per_action:
             if R.lattice:
                 yn = R.flat(z.padded(t + 1))
