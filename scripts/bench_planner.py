@@ -17,6 +17,8 @@ case is computed from them (see ``bound_seconds``) and the ratio measured / boun
     python scripts/bench_planner.py --acceptance    # the acceptance checks only (printed first in every run)
     python scripts/bench_planner.py --floor --threads 1 --json docs/results/bench_planner_floor.json
                                                     # the planner against the fused-stencil floor
+    python scripts/bench_planner.py --grouping --threads 1 --reps 9 --json docs/results/bench_planner_grouping.json
+                                                    # grouped compiled steps against one per call
 
 Maps: reward -(0.1 + U[0, 1)) per cell, 8% of the cells covered by random rectangular
 obstacles; invalid moves keep the agent in place (``invalid="stay"``), which is what the dense
@@ -474,6 +476,59 @@ def floor_checks(limits: dict, reps: int, threads: int) -> dict:
     return rows
 
 
+def grouping_checks(reps: int) -> dict:
+    """The compiled planner with a block's plain steps grouped GROUP to a call against one step
+    per call, and eager, on the obstacle family at N = 32 and 64 (B = 16, T = 2N), in this
+    process: medians over ``reps`` rounds, each round timing every variant once; ratios are
+    medians of per-round ratios."""
+    from deep_irl.mdp import GridMDP
+    from deep_irl.planning import expected_visitation, soft_value_iteration
+    from deep_irl.planning import grid_kernels as gk
+    from deep_irl.testing.bench_maps import benchmark_maps
+
+    group = gk.GROUP
+    variants = {"eager": (False, group), "compiled_single": (True, 10**9), "compiled_grouped": (True, group)}
+    rows = {}
+    print(f"grouping: obstacles, B=16, T=2N, {torch.get_num_threads()} thread(s), {reps} rounds")
+    try:
+        for n in (32, 64):
+            passable, reward, start = benchmark_maps("obstacles", n, 16)
+            mdp = GridMDP(passable, 8, invalid="stay")
+
+            def forward(compile_, mdp=mdp, reward=reward, start=start, T=2 * n):
+                with torch.no_grad():
+                    return expected_visitation(
+                        soft_value_iteration(mdp, reward, horizon=T, compile=compile_), start
+                    )
+
+            for compile_, g in variants.values():  # compile, then one call untimed
+                gk.GROUP = g
+                forward(compile_)
+                forward(compile_)
+            times: dict[str, list[float]] = {k: [] for k in variants}
+            for _ in range(reps):
+                for k, (compile_, g) in variants.items():
+                    gk.GROUP = g
+                    t0 = time.perf_counter()
+                    forward(compile_)
+                    times[k].append(time.perf_counter() - t0)
+            row = {f"{k}_s": float(np.median(v)) for k, v in times.items()}
+            row["grouped_over_single"] = float(
+                np.median(np.divide(times["compiled_grouped"], times["compiled_single"]))
+            )
+            row["eager_over_grouped"] = float(np.median(np.divide(times["eager"], times["compiled_grouped"])))
+            rows[f"N={n}"] = row
+            print(
+                f"  N={n:3d} eager {row['eager_s']:.3f} s, one step per call {row['compiled_single_s']:.3f} s, "
+                f"grouped {row['compiled_grouped_s']:.3f} s: grouped / single {row['grouped_over_single']:.2f}, "
+                f"eager / grouped {row['eager_over_grouped']:.2f}",
+                flush=True,
+            )
+    finally:
+        gk.GROUP = group
+    return rows
+
+
 def growth_exponent(rows: list[dict], variant: str, batch: int) -> float | None:
     pts = [(r["n"], r["forward_s"]) for r in rows if r["variant"] == variant and r["batch"] == batch]
     pts = [p for p in pts if p[0] >= 32]
@@ -505,6 +560,11 @@ def main(argv: list[str] | None = None) -> dict:
         action="store_true",
         help="only the floor checks: the planner eager and compiled against a fused 9- and 5-point stencil",
     )
+    ap.add_argument(
+        "--grouping",
+        action="store_true",
+        help="only the grouped compiled steps against one step per call and eager (N = 32, 64)",
+    )
     ap.add_argument("--skip-256", action="store_true", help="acceptance: leave out the N=256 memory case")
     ap.add_argument(
         "--threads",
@@ -528,6 +588,16 @@ def main(argv: list[str] | None = None) -> dict:
         f"machine: {os.cpu_count()} cores, torch {torch.__version__}, {torch.get_num_threads()} threads; "
         f"exp {limits['exp_per_s'] / 1e9:.2f} G/s (float32), copy bandwidth {limits['bandwidth_Bps'] / 1e9:.1f} GB/s"
     )
+    if args.grouping:
+        out = {
+            "machine": {"cores": os.cpu_count(), "torch": torch.__version__},
+            "grouping": grouping_checks(args.reps),
+        }
+        out["argv"] = sys.argv[1:]
+        if args.json:
+            with open(args.json, "w") as f:
+                json.dump(out, f, indent=2)
+        return out
     if args.floor:
         out = {
             "machine": {"cores": os.cpu_count(), "torch": torch.__version__, **limits},

@@ -36,9 +36,10 @@ import torch
 #: Smallest problem (states over the batch, B K H W on a lattice) that ``compile="auto"``
 #: compiles. Measured on this project's 2-core CPU (docs/planner.md, "The stencil floor and the
 #: fused step kernels"): at 262,144 cells per step (N = 128, B = 16) the compiled planner is
-#: 1.9-2.6x faster than eager, about 0.6 s saved per call of 512 steps, so its 23-29 s warm-up
-#: is repaid after some 40 calls; at a quarter of that size (this threshold) after some 160, i.e.
-#: within a training run's first few hundred steps. Smaller problems stay eager.
+#: about 2x faster than eager, about 0.5 s saved per call of 512 steps, so its 27-38 s warm-up
+#: is repaid after some 70 calls; at a quarter of that size (this threshold: N = 64, B = 16,
+#: T = 128) 2.4x, 0.09 s saved per call, after some 400, i.e. within a training run's first few
+#: hundred steps. Smaller problems stay eager.
 AUTO_MIN_CELLS = 1 << 16
 #: The same on a pose lattice (poses over the batch, B K H W). Measured (docs/planner.md): at
 #: N = 128, K = 16, B = 8 (2.1M poses) compiling saves about 3 s per call of 512 steps (7.7 s
