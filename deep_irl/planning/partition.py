@@ -325,10 +325,9 @@ class _Recursion:
         return e.mul_(self.base)
 
     # ------------------------------------------------------------------ steps
-    def _plain(self, t: int, n: int) -> bool:
-        """Steps t, t - 1, .., t - n + 1 all run inside one block (none of them opens one)."""
-        T = self.T
-        return all(not (u < T - 1 and (T - 1 - u) % BLOCK == 0) for u in range(t, t - n, -1))
+    def opens_block(self, t: int) -> bool:
+        """Backward step t opens a block (its offsets absorb Z_{t+1}): every BLOCK steps below T - 1."""
+        return t < self.T - 1 and (self.T - 1 - t) % BLOCK == 0
 
     def run(
         self,
@@ -350,7 +349,7 @@ class _Recursion:
         ``keep_offsets(j)``. ``probe(t, y_t, o, m_t)`` sees every new slice.
         """
         mdp, B, bshape, dtype = self.mdp, self.B, self.bshape, self.dtype
-        T, grid, has_goals = self.T, self.fused, self.has_goals  # grid: the fused kernels' path
+        grid, has_goals = self.fused, self.has_goals  # grid: the fused kernels' path
         weights, j, o = cur.weights, cur.j, cur.o
         zp, goal_ref, goal_block = cur.zp, cur.goal_ref, cur.goal_block
         ok = torch.ones(B, dtype=torch.bool, device=self.device) if main else None
@@ -359,36 +358,44 @@ class _Recursion:
         # every EARLY_STOP steps for an early stop when no map is in range any more)
         lowest = torch.ones(B, dtype=dtype, device=self.device)
         inv_m = rec.norm[cur.t].reciprocal()  # the stored Y_{t+1} = m_{t+1} Z_{t+1}
-        spare = (
-            ws.zeros(weights.shape, weights.dtype, self.device) if grid else None
-        )  # the grid's renewed weights go here
+        spare = ws.zeros(weights.shape, weights.dtype, self.device) if grid else None  # renewed weights
         if grid:
             steps = self.steps
+
+        def finish(t: int, out: torch.Tensor, m: torch.Tensor, ratio: torch.Tensor) -> bool:
+            """Step t done (Y_t in ``out``, divisor ``m``, min ratio ``ratio``): the record, the
+            range check, the probe. False: every map is out of range already (stop early)."""
+            rec.norm[t] = m
+            rec.block[t] = rec.block_of_step[t] = j
+            if main:
+                if has_goals:  # the goal term reads L_{t+1} in the loop; else L is summed at the end
+                    rec.logscale[t] = (
+                        self.rmax64.view(B) + rec.logscale[t + 1] + torch.log(m).to(torch.float64)
+                    )
+                torch.minimum(lowest, ratio, out=lowest)
+                if t % EARLY_STOP == 0 and not bool((ok & (lowest >= tiny)).any()):
+                    return False
+            if probe is not None:
+                probe(t, self.interior(out), o, m)
+            return True
+
         # Compiled grid steps without goals go GROUP at a time where a block's plain steps allow
         # (one call instead of GROUP: each call has a fixed cost, gk.GROUP); the rest one by one.
+        G = gk.GROUP
         grouped = self.grid and steps.compiled and not has_goals
         t = cur.t - 1
         while t >= t_stop:
-            new_block = t < T - 1 and (T - 1 - t) % BLOCK == 0
-            if grouped and not new_block and t - gk.GROUP + 1 >= t_stop and self._plain(t, gk.GROUP):
-                outs = [slot(t - i) for i in range(gk.GROUP)]
-                if len({o.data_ptr() for o in outs} | {zp.data_ptr()}) == gk.GROUP + 1:
-                    ms, ratios = steps.back_steps(zp, weights, inv_m, self.pen, outs)
-                    ts = range(t, t - gk.GROUP, -1)
-                    rec.norm[t - gk.GROUP + 1 : t + 1] = ms.flip(0)
-                    for u in ts:
-                        rec.block[u] = rec.block_of_step[u] = j
-                    inv_m = ms[-1].reciprocal()
-                    if main:
-                        torch.minimum(lowest, ratios.amin(0), out=lowest)
-                        if any(u % EARLY_STOP == 0 for u in ts) and not bool((ok & (lowest >= tiny)).any()):
-                            return cur, torch.zeros_like(ok)  # every map is out of range already
-                    if probe is not None:
-                        for i, u in enumerate(ts):
-                            probe(u, self.interior(outs[i]), o, ms[i])
-                    zp = outs[-1]
-                    t -= gk.GROUP
-                    continue
+            new_block = self.opens_block(t)
+            if grouped and t - G + 1 >= t_stop and not any(self.opens_block(t - i) for i in range(G)):
+                outs = [slot(t - i) for i in range(G)]  # distinct: the ring has G + 1 slices
+                ms, ratios = steps.back_steps(zp, weights, inv_m, self.pen, outs)
+                for i in range(G):
+                    if not finish(t - i, outs[i], ms[i], ratios[i]):
+                        return cur, torch.zeros_like(ok)
+                inv_m = ms[-1].reciprocal()
+                zp = outs[-1]
+                t -= G
+                continue
             out = slot(t)
             zt = self.interior(out)
             if new_block:
@@ -413,7 +420,6 @@ class _Recursion:
                 if has_goals:
                     goal_ref = rec.logscale[t + 1].view(self._gshape)
                     goal_block = torch.exp(self.goal_log - o - goal_ref).masked_fill(~self.terminal, 0.0)
-            rec.block_of_step[t] = j
             gfac = None
             if has_goals:
                 # Terminal states hold exp(r(g)); in this step's units exp(rmax + L_{t+1} + o(g)).
@@ -454,19 +460,9 @@ class _Recursion:
                 m = zt.reshape(B, -1).amax(1)
                 m = torch.where(m > 0, m, torch.ones_like(m))
                 ratio = torch.add(zt, self.pen).reshape(B, -1).amin(1).div_(m)
-            rec.norm[t] = m
-            rec.block[t] = j
+            if not finish(t, out, m, ratio):
+                return cur, torch.zeros_like(ok)  # every map is out of range already: stop early
             inv_m = m.reciprocal()
-            if main:
-                if has_goals:  # the goal term reads L_{t+1} in the loop; else L is summed at the end
-                    rec.logscale[t] = (
-                        self.rmax64.view(B) + rec.logscale[t + 1] + torch.log(m).to(torch.float64)
-                    )
-                torch.minimum(lowest, ratio, out=lowest)
-                if t % EARLY_STOP == 0 and not bool((ok & (lowest >= tiny)).any()):
-                    return cur, torch.zeros_like(ok)  # every map is out of range already: stop early
-            if probe is not None:
-                probe(t, zt, o, m)
             zp = out
             t -= 1
         if main:
