@@ -14,8 +14,9 @@ primitive), start pose in the centre, float32.
 * floor (``--floor``): the least a step of the partition form does, fused and compiled: per
   heading the sum over its primitives of E_i(s) z(end pose of i), one gather of all primitives
   per step on a flat padded layout (:func:`fused_gather`),
-  x 2T steps (the backward and the forward pass), timed in the same run; each variant's forward
-  time is printed as a ratio to it.
+  x 2T steps (the backward and the forward pass), timed once per round beside each variant's
+  forward and forward + gradient; each is printed as a ratio to it, the median of the per-round
+  ratios (the VM's speed drifts over minutes).
 
     python scripts/bench_lattice.py                       # the default case
     python scripts/bench_lattice.py --n 64 --horizon 128 --variants eager compile --json out.json
@@ -70,9 +71,9 @@ def fused_gather(zf: torch.Tensor, wf: torch.Tensor, groups, Hp: int, Wp: int, m
     return torch.stack(ys, 1)
 
 
-def lattice_floor(mdp, T: int, reps: int) -> dict:
-    """The compiled fused gather of all primitives per step, x 2T (module docstring): median
-    seconds of ``reps`` (after one compiling call, its time reported as the warm-up)."""
+def lattice_floor(mdp, T: int):
+    """The compiled fused gather of all primitives per step (module docstring): ``(run, warm-up
+    seconds)``, ``run()`` doing the 2T steps (after one compiling call, the warm-up)."""
     from deep_irl.planning import compiled as ck
 
     K, H, W = mdp.state_shape
@@ -88,13 +89,12 @@ def lattice_floor(mdp, T: int, reps: int) -> dict:
     t0 = time.perf_counter()
     fn(zf, wf, groups, Hp, Wp, m)
     warm = time.perf_counter() - t0
-    ts = []
-    for _ in range(reps):
-        t0 = time.perf_counter()
+
+    def run() -> None:
         for _ in range(2 * T):
             fn(zf, wf, groups, Hp, Wp, m)
-        ts.append(time.perf_counter() - t0)
-    return {"floor_s": float(np.median(ts)), "floor_warmup_s": warm, "steps": 2 * T}
+
+    return run, warm
 
 
 def build(n: int, batch: int, headings: int, seed: int = 0):
@@ -128,7 +128,8 @@ def run(args) -> dict:
     T = args.horizon
     n_exp = 2 * P * args.batch * K * H * W * T
     rates = [exp_rate()]  # measured again after the cases: the bound uses the highest rate seen
-    floor = lattice_floor(mdp, T, max(args.reps, 3)) if args.floor else None
+    floor_run, floor_warm = lattice_floor(mdp, T) if args.floor else (None, 0.0)
+    floor_ts: list[float] = []
     rows = []
     for variant in args.variants:
         compile_ = variant == "compile"
@@ -155,15 +156,22 @@ def run(args) -> dict:
             loss.backward()
             return r.grad
 
-        times = {}
-        for name, fn in (("forward", forward), ("fwd_grad", fwd_grad)):
-            ts = []
-            for _ in range(args.reps):
+        # one round = the floor (with --floor), the forward, the forward + gradient, timed back to
+        # back: this VM's speed drifts by up to 1.5x over minutes, so a ratio to the floor is the
+        # median of the per-round ratios (as in bench_planner --floor)
+        rounds: dict[str, list[float]] = {"floor": [], "forward": [], "fwd_grad": []}
+        for _ in range(args.reps):
+            if floor_run is not None:
+                t0 = time.perf_counter()
+                floor_run()
+                rounds["floor"].append(time.perf_counter() - t0)
+            for name, fn in (("forward", forward), ("fwd_grad", fwd_grad)):
                 t0 = time.perf_counter()
                 out = fn()
-                ts.append(time.perf_counter() - t0)
-            assert torch.isfinite(out).all()
-            times[name] = float(np.median(ts))
+                rounds[name].append(time.perf_counter() - t0)
+                assert torch.isfinite(out).all()
+        times = {k: float(np.median(v)) for k, v in rounds.items() if v}
+        floor_ts += rounds["floor"]
         rows.append(
             {
                 "variant": variant,
@@ -172,11 +180,14 @@ def run(args) -> dict:
                 "fwd_grad_s": times["fwd_grad"],
                 "grad_over_forward": times["fwd_grad"] / times["forward"],
                 "warmup_s": warm,
+                "rounds": rounds,
             }
         )
-        if floor is not None:
-            rows[-1]["forward_over_floor"] = times["forward"] / floor["floor_s"]
-            rows[-1]["fwd_grad_over_floor"] = times["fwd_grad"] / floor["floor_s"]
+        if floor_run is not None:
+            f = np.array(rounds["floor"])
+            rows[-1]["floor_s"] = times["floor"]
+            rows[-1]["forward_over_floor"] = float(np.median(np.array(rounds["forward"]) / f))
+            rows[-1]["fwd_grad_over_floor"] = float(np.median(np.array(rounds["fwd_grad"]) / f))
     rates.append(exp_rate())
     rate = max(rates)
     bound = n_exp / rate
@@ -200,7 +211,11 @@ def run(args) -> dict:
         "torch": torch.__version__,
         "load_average": os.getloadavg(),
         "rows": rows,
-        "floor": floor,
+        "floor": (
+            {"floor_s": float(np.median(floor_ts)), "floor_warmup_s": floor_warm, "steps": 2 * T}
+            if floor_run is not None
+            else None
+        ),
     }
 
 

@@ -197,3 +197,31 @@ def test_greedy_paths_match_the_stored_plan(seed, memory_gb):
     for i, path in enumerate(want):
         got = positions[i, T - int(steps[i]) :].tolist()
         assert got[: len(path)] == path and set(got[len(path) :]) <= {path[-1]}
+
+
+@pytest.mark.parametrize("goals", [False, True])
+def test_kept_block_weights_give_the_renewed_forward_pass(goals):
+    """The stored recursion keeps every block's edge weights where they fit the budget beside the
+    slices; the forward pass then reads them instead of renewing them back: the same visitations
+    (float64 1e-9), and the weights are dropped (renewed) when only the slices fit."""
+    from deep_irl.planning import partition as pt
+
+    rng = np.random.default_rng(7 + goals)
+    mdp = _grid(rng, goals=goals, B=3, H=9, W=10)
+    T = 4 * pt.BLOCK + 5
+    reward = torch.from_numpy(rng.normal(scale=0.5, size=(3, 9, 10)))
+    R = pt._Recursion(mdp, reward, T, False)
+    slices = (T + 1) * pt._step_bytes(R)
+    weights = R.base.numel() * R.base.element_size()
+    only_slices = (slices + weights) / GIB  # the slices fit, every block's weights do not
+    kept = soft_value_iteration(mdp, reward, horizon=T, method="partition")
+    renewed = soft_value_iteration(mdp, reward, horizon=T, method="partition", memory_gb=only_slices)
+    assert kept.z.stride is None and renewed.z.stride is None
+    assert renewed.z.block_weights is None
+    blocks = set(kept.z.block_of_step)
+    assert len(blocks) == 1 + (T - 2) // pt.BLOCK and set(kept.z.block_weights) == blocks
+    for t in range(T + 1):
+        assert torch.allclose(kept.state_values(t), renewed.state_values(t), atol=1e-12)
+    starts = _starts(rng, mdp, T)
+    d1, d2 = kept.visitation(starts), renewed.visitation(starts)
+    assert torch.allclose(d1, d2, atol=1e-9, rtol=1e-9), float((d1 - d2).abs().max())

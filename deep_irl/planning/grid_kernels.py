@@ -351,7 +351,11 @@ def back_steps(zp, E, inv_m, pen, outs, moves, Wp: int):
     z = zp
     for out in outs:
         m, ratio = back_step(z, E, inv_m, pen, None, None, out, moves, Wp)
-        inv_m = 1.0 / m
+        # 1 / m, made to wait for the range check's minimum (ratio >= 0, so the term is 0): each
+        # step's reductions then run in its own loop; without the dependency inductor gathered
+        # the group's minima into the last step's loop (they all read ``pen``), so every step
+        # also wrote y to a scratch buffer for it to read back (10% slower per step, measured)
+        inv_m = 1.0 / (m + torch.clamp(ratio, max=0.0) * 0.0)
         ms.append(m)
         ratios.append(ratio)
         z = out

@@ -104,7 +104,7 @@ def move_planes(x: torch.Tensor, moves, m: int) -> torch.Tensor:
     """(B, A, K, H, W) per-(pose, action) values -> (M, B, Hp Wp) zero-padded move planes."""
     B, _, _, H, W = x.shape
     Hp, Wp = H + 2 * m, W + 2 * m
-    out = x.new_zeros((len(moves), B, Hp, Wp))
+    out = ws.zeros((len(moves), B, Hp, Wp), x.dtype, x.device)
     for i, (k, a, _, _, _) in enumerate(moves):
         out[i, :, m : m + H, m : m + W] = x[:, a, k]
     return out.view(len(moves), B, Hp * Wp)
@@ -232,6 +232,7 @@ class LatticeSteps:
 
     def __init__(self, geo: Geo, Hp: int, Wp: int, m: int, has_goals: bool, use_compiled: bool, mode) -> None:
         self.compiled, self.has_goals, self.mode = use_compiled, has_goals, mode
+        self._kernels: dict = {}
         self.L = _len(Hp, Wp, m)
         self.e0 = m * Wp + m  # a heading's range within its plane (and a move plane's)
         # per heading: its range's offset, its first move plane, its moves' end poses' offsets
@@ -255,9 +256,16 @@ class LatticeSteps:
             self.ends.append(((ke * Hp + m) * Wp + m, terms))
 
     def _kernel(self, fn, *variant):
-        from deep_irl.planning import compiled as ck
+        """The kernel of ``fn`` for a variant, looked up once per instance (a step makes one call
+        per heading)."""
+        key = (fn, variant)
+        k = self._kernels.get(key)
+        if k is None:
+            from deep_irl.planning import compiled as ck
 
-        return ck.kernel((fn, fn), ("lattice-head", fn.__name__, *variant), self.compiled, self.mode)
+            k = ck.kernel((fn, fn), ("lattice-head", fn.__name__, *variant), self.compiled, self.mode)
+            self._kernels[key] = k
+        return k
 
     def _empty_head(self, out, pen, goal_block, gfac, base: int):
         """Y_t on a heading no move starts from: the goals' term only."""

@@ -61,7 +61,7 @@ from deep_irl.planning import grid_kernels as gk
 from deep_irl.planning import lattice_kernels as lk
 from deep_irl.planning import workspace as ws
 from deep_irl.planning.bellman import MDPLike, is_state_reward
-from deep_irl.planning.checkpoints import SegmentCache, checkpoint_stride, checkpoint_times
+from deep_irl.planning.checkpoints import GIB, SegmentCache, checkpoint_stride, checkpoint_times
 from deep_irl.planning.forward import forward
 from deep_irl.planning.plan import Fallback, SoftPlan
 from deep_irl.planning.starts import Probes, Starts, select_starts
@@ -170,10 +170,13 @@ class _Recursion:
         else:
             # exp(r(s, a)) on the actions a live state can choose; a terminal state's arrival value is 0.
             avail = mdp.available & live.unsqueeze(1)
-            rmax = reward.masked_fill(~avail, float("-inf")).reshape(B, -1).amax(1)
+            # in one (B, A, *state) buffer (a pose lattice's is 42 MB at N = 128, K = 16, B = 8:
+            # each fresh one cost some 40 ms of page faults here): exp(-inf - rmax) = 0 off them
+            neg = reward.new_tensor(float("-inf"))
+            base = torch.where(avail, reward, neg, out=ws.empty(reward.shape, dtype, self.device))
+            rmax = base.reshape(B, -1).amax(1)
             rmax = torch.where(torch.isfinite(rmax), rmax, torch.zeros_like(rmax))
-            sa_shape = (B, 1, *([1] * len(mdp.state_shape)))
-            base = torch.where(avail, torch.exp(reward - rmax.view(sa_shape)), torch.zeros_like(reward))
+            base.sub_(rmax.view(B, *([1] * (base.dim() - 1)))).exp_()
             self.w_live = live.to(dtype)
             self.goal_log = -rmax.to(torch.float64).view(bshape).expand(mask.shape)
         self.has_goals = bool(mdp.terminal.any())
@@ -278,6 +281,26 @@ class _Recursion:
             out.append(x)
         return out
 
+    def empty_weights(self) -> torch.Tensor:
+        """An edge-weight buffer for the kernels (grids, lattices) to renew a block's weights
+        into: zero where no kernel writes (the margin before and after each plane's range)."""
+        x = ws.empty(self.base.shape, self.base.dtype, self.device)
+        e = self.margin * (self.Wp + 1) if self.lattice else self.Wp + 1
+        x[..., :e].zero_()
+        x[..., -e:].zero_()
+        return x
+
+    def empty_offsets(self) -> torch.Tensor:
+        """A flat offsets buffer (the kernels' path) for a block's opening to write: a grid's
+        kernel writes its range, so the margin before and after it is zeroed here; a lattice's
+        writes the whole layout."""
+        o = ws.empty(self.slice_shape, torch.float64, self.device)
+        if self.grid:
+            e = self.Wp + 1
+            o[:, :e].zero_()
+            o[:, -e:].zero_()
+        return o
+
     def zero_offsets(self) -> torch.Tensor:
         shape = self.slice_shape if self.fused else self.mask.shape
         return ws.zeros(shape, torch.float64, self.device)
@@ -340,13 +363,16 @@ class _Recursion:
         keep_offsets: Callable[[int], bool] = lambda j: False,
         offsets: dict[int, torch.Tensor] | None = None,
         probe: Callable[[int, torch.Tensor, torch.Tensor, torch.Tensor], None] | None = None,
+        kept_weights: dict[int, torch.Tensor] | None = None,
     ) -> tuple[_Cursor, torch.Tensor | None]:
         """Backward steps t = cur.t - 1 .. t_stop from ``cur``, each Y_t written into ``slot(t)``.
 
         ``main``: the first pass (it also computes L_t with goals, checks the float range and stops
         early when every map is out of it; returns the per-map ``ok``); else a recomputation (the
         record's L_t are read). Offsets of the blocks opened here go into ``offsets`` when
-        ``keep_offsets(j)``. ``probe(t, y_t, o, m_t)`` sees every new slice.
+        ``keep_offsets(j)``. ``probe(t, y_t, o, m_t)`` sees every new slice. ``kept_weights`` (the
+        kernels' path): every block's edge weights are kept there by block, each in a buffer of
+        its own, for the forward pass to read instead of renewing them back.
         """
         mdp, B, bshape, dtype = self.mdp, self.B, self.bshape, self.dtype
         grid, has_goals = self.fused, self.has_goals  # grid: the fused kernels' path
@@ -358,7 +384,11 @@ class _Recursion:
         # every EARLY_STOP steps for an early stop when no map is in range any more)
         lowest = torch.ones(B, dtype=dtype, device=self.device)
         inv_m = rec.norm[cur.t].reciprocal()  # the stored Y_{t+1} = m_{t+1} Z_{t+1}
-        spare = ws.zeros(weights.shape, weights.dtype, self.device) if grid else None  # renewed weights
+        spare = None  # where a block's renewed weights go (a buffer of its own per block when kept)
+        if grid and kept_weights is None:
+            spare = ws.zeros(weights.shape, weights.dtype, self.device)
+        if kept_weights is not None:
+            kept_weights[j] = weights
         if grid:
             steps = self.steps
 
@@ -402,7 +432,7 @@ class _Recursion:
                 # A new block: absorb Z_{t+1} into per-state offsets, so that no state drifts out of
                 # range however far it falls behind the map's best over the horizon.
                 if grid:
-                    o_new = ws.zeros(o.shape, o.dtype, self.device)
+                    o_new = self.empty_offsets()
                     if has_goals:  # the goals' term needs the new offsets first
                         steps.absorb(self.flat(zp), o, inv_m, o_new)
                         absorbing = ()
@@ -433,10 +463,14 @@ class _Recursion:
                     # E_new = E_old * Z_{t+1}(s + m_a) / Z_{t+1}(s) (= exp(o_new(s + m_a) - o_new(s))),
                     # and the step on Z_{t+1} = 1 (the states) in the new units, in one pass.
                     zf, of = self.flat(zp), self.flat(out)
+                    if kept_weights is not None:
+                        spare = self.empty_weights()
                     m, ratio, wlow, whigh = steps.back_open(
                         zf, weights, spare, self.pen, goal_block, gfac, of, *absorbing
                     )
                     weights, spare = spare, weights
+                    if kept_weights is not None:
+                        kept_weights[j] = weights
                     if main:  # every weight a normal float (NaN/inf show in the max)
                         ok &= (wlow >= torch.finfo(dtype).tiny) & torch.isfinite(whigh)
                 else:
@@ -499,7 +533,9 @@ class ZState:
     and so are its weights and offsets; for the other MDPs the slices are padded by
     ``mdp.pad_states``. Off the states the slices hold 0 (1 at T on lattices and tables, where no
     weight reads them). ``stride``: None when every slice is kept, else the steps between
-    checkpoints.
+    checkpoints. ``block_weights``: every block's edge weights by block (the stored recursion on
+    the kernels' path, where they fit the memory budget), else None (the forward pass renews
+    them back block by block).
     """
 
     def __init__(
@@ -510,8 +546,10 @@ class ZState:
         slices: dict[int, torch.Tensor],
         offsets: dict[int, torch.Tensor],
         last_w: torch.Tensor | None,
+        block_weights: dict[int, torch.Tensor] | None = None,
     ) -> None:
         self.rec, self.recursion, self.stride = rec, recursion, stride
+        self.block_weights = block_weights
         self.T = recursion.T
         self.w_live = recursion.w_live
         self.norm, self.logscale = rec.norm, rec.logscale
@@ -655,7 +693,7 @@ def _flat(x: torch.Tensor, value: float | bool = 0.0, pad: int = 1) -> torch.Ten
     then merges its headings, :func:`_flat_poses`)."""
     H, W = x.shape[-2:]
     Hp, Wp = H + 2 * pad, W + 2 * pad
-    out = x.new_full((*x.shape[:-2], Hp * Wp), value)
+    out = ws.empty((*x.shape[:-2], Hp * Wp), x.dtype, x.device).fill_(value)
     out.view(*x.shape[:-2], Hp, Wp)[..., pad : Hp - pad, pad : Wp - pad].copy_(x)
     return out
 
@@ -676,12 +714,33 @@ def _inverse(z: torch.Tensor) -> torch.Tensor:
     return torch.where(z > 0, z.reciprocal(), torch.zeros_like(z))
 
 
+def _step_bytes(recursion: _Recursion) -> float:
+    """What the stored recursion keeps per step: a Z slice and (every :data:`BLOCK` steps) float64
+    offsets."""
+    s = recursion.slice_bytes
+    return s + 8 * (s // recursion.dtype.itemsize) / BLOCK
+
+
 def memory_stride(recursion: _Recursion, memory_gb: float | None) -> int | None:
-    """The checkpoint stride for a budget: a step keeps a Z slice and (every :data:`BLOCK`
-    steps) float64 offsets; a checkpoint a slice and its block's offsets."""
+    """The checkpoint stride for a budget: a step keeps what :func:`_step_bytes` says; a
+    checkpoint a slice and its block's offsets."""
     s = recursion.slice_bytes
     cells = s // recursion.dtype.itemsize
-    return checkpoint_stride(recursion.T, s + 8 * cells / BLOCK, s + 8 * cells, memory_gb, multiple=BLOCK)
+    return checkpoint_stride(recursion.T, _step_bytes(recursion), s + 8 * cells, memory_gb, multiple=BLOCK)
+
+
+def keeps_block_weights(recursion: _Recursion, memory_gb: float | None) -> bool:
+    """Whether the stored recursion also keeps every block's edge weights (the kernels' path):
+    where they fit the budget beside the slices (always without a budget). The forward pass then
+    reads them instead of renewing the weights back at each block boundary, a pass that reads
+    and writes every weight plane (some 8% of a plan's time on a 128 x 128 grid, measured)."""
+    if not recursion.fused:
+        return False
+    if memory_gb is None:
+        return True
+    blocks = recursion.T // BLOCK + 1
+    w = recursion.base.numel() * recursion.base.element_size()
+    return (recursion.T + 1) * _step_bytes(recursion) + blocks * w <= memory_gb * GIB
 
 
 def plan(
@@ -715,6 +774,7 @@ def _plan(mdp, reward, horizon, compile, memory_gb, probes):
         [0] * T,
     )
     stride = memory_stride(R, memory_gb)
+    block_weights = {} if stride is None and keeps_block_weights(R, memory_gb) else None
     kept: dict[int, torch.Tensor] = {}
     kept_offsets: dict[int, torch.Tensor] = {}
     if stride is None:
@@ -741,7 +801,15 @@ def _plan(mdp, reward, horizon, compile, memory_gb, probes):
     if probe_fn is not None:
         probe_fn(T, R.interior(kept[T]), cur.o, rec.norm[T])
     cur, ok = R.run(
-        cur, 0, rec, slot, main=True, keep_offsets=keep_block, offsets=kept_offsets, probe=probe_fn
+        cur,
+        0,
+        rec,
+        slot,
+        main=True,
+        keep_offsets=keep_block,
+        offsets=kept_offsets,
+        probe=probe_fn,
+        kept_weights=block_weights,
     )
     if not R.has_goals:
         # L_t = sum_{t <= u < T} (rmax + log m_u): one reverse cumulative sum (fewer small ops per step).
@@ -751,7 +819,7 @@ def _plan(mdp, reward, horizon, compile, memory_gb, probes):
     ok = ok & torch.isfinite(rec.logscale).all(0)
     if not bool(ok.any()):
         return None, ok
-    z = ZState(rec, R, stride, kept, kept_offsets, cur.weights if stride is None else None)
+    z = ZState(rec, R, stride, kept, kept_offsets, cur.weights if stride is None else None, block_weights)
     out = PartitionPlan(mdp, reward, horizon, z, compile=R.compiled)
     if probes is not None:
         out.probes, out.probed = probes, partial + rec.logscale[probes.time, probes.batch]
@@ -830,14 +898,18 @@ def _visitation(plan: PartitionPlan, starts: Starts, per_action: bool, compile: 
 
     # the edge weights of step t's block: a segment's own, then walked back at each block boundary
     cur: dict = {"seg": None, "E": None}
-    owned = [ws.zeros(R.base.shape, R.base.dtype, mdp.device) for _ in range(2)]
+    owned: list[torch.Tensor] = []  # two buffers to renew into, made at the first renewal
 
     def weights(t: int) -> torch.Tensor:
+        if z.block_weights is not None:  # kept by the backward pass
+            return z.block_weights[z.block_of_step[t]]
         seg = z.segment(t)
         if seg is not cur["seg"]:
             cur["seg"], cur["E"] = seg, seg.weights  # step t0's block (read only)
         elif z.block_of_step[t] != z.block_of_step[t - 1]:
             # Step t - 1 opened its block by absorbing Z_t: undo it (E_old = E_new Z(s) / Z(s + m_a)).
+            if not owned:
+                owned.extend(ws.zeros(R.base.shape, R.base.dtype, mdp.device) for _ in range(2))
             dst = owned[1] if cur["E"] is owned[0] else owned[0]
             steps.renew_back(cur["E"], R.flat(z.padded(t)), dst)
             cur["E"] = dst
