@@ -226,7 +226,7 @@ def absorb_eager(zp, o, inv_m, o_out, Wp: int):
     torch.add(region(o, Wp), lz, out=region(o_out, Wp))
 
 
-def back_open(zp, E, E_out, pen, goal_block, gfac, out, o, inv_m, o_out, moves, Wp: int):
+def back_open(zp, E, E_out, pen, goal_block, gfac, out, o, inv_m, o_out, moves, Wp: int, check: bool = True):
     """A block's first step: the offsets absorb Z_{t+1} (``o_out`` = o + log Z_{t+1}, as
     :func:`absorb`, unless ``o`` is None: done before, when the goals' term needs the new
     offsets), the edge weights are renewed into ``E_out`` (a list of planes) by the Z just
@@ -237,7 +237,8 @@ def back_open(zp, E, E_out, pen, goal_block, gfac, out, o, inv_m, o_out, moves, 
     The weights' range is checked because the forward pass walks them back block by block
     (multiplying by the inverse ratios): a weight that fell below the normal floats (a move into
     a goal, whose value stays put while its neighbours' grow with the horizon) would come back
-    with its rounding multiplied up."""
+    with its rounding multiplied up. ``check=False`` (the forward pass reads the weights the
+    backward pass kept, no walking back) skips it: (m_t, min ratio, None, None)."""
     z = region(zp, Wp)
     pos = z > 0
     if o is not None:
@@ -249,6 +250,9 @@ def back_open(zp, E, E_out, pen, goal_block, gfac, out, o, inv_m, o_out, moves, 
     for i, (dr, dc) in enumerate(moves):
         e = region(E[i], Wp) * shifted(zp, Wp, dr, dc) * rinv
         region(E_out[i], Wp).copy_(e)
+        if not check:
+            y = e if y is None else y + e
+            continue
         epos = torch.where(e > 0, e, inf)
         if y is None:
             y, emax, emin = e, e, epos
@@ -258,10 +262,14 @@ def back_open(zp, E, E_out, pen, goal_block, gfac, out, o, inv_m, o_out, moves, 
         y = y + (region(goal_block, Wp) * gfac.unsqueeze(-1)).to(y.dtype)
     region(out, Wp).copy_(y)
     m, ratio = _norms(y, region(pen, Wp))
+    if not check:
+        return m, ratio, None, None
     return m, ratio, emin.amin(-1), emax.amax(-1)
 
 
-def back_open_eager(zp, E, E_out, pen, goal_block, gfac, out, o, inv_m, o_out, moves, Wp: int):
+def back_open_eager(
+    zp, E, E_out, pen, goal_block, gfac, out, o, inv_m, o_out, moves, Wp: int, check: bool = True
+):
     """(``E_out``: the (A, B, P) tensor itself.)"""
     if o is not None:
         absorb_eager(zp, o, inv_m, o_out, Wp)
@@ -278,6 +286,8 @@ def back_open_eager(zp, E, E_out, pen, goal_block, gfac, out, o, inv_m, o_out, m
     if goal_block is not None:
         y.add_((region(goal_block, Wp) * gfac.unsqueeze(-1)).to(y.dtype))
     m, ratio = _norms(y, region(pen, Wp))
+    if not check:
+        return m, ratio, None, None
     emin = torch.where(E_out > 0, E_out, float("inf")).amin(0).amin(-1)
     return m, ratio, emin, E_out.amax(0).amax(-1)
 
@@ -439,7 +449,7 @@ class GridSteps:
             return ck.kernel(FUSED[name], (name, mv, *variant), use_compiled, mode)
 
         self._back_step = k("back_step", has_goals)
-        self._back_open = k("back_open", has_goals)
+        self._back_open = {c: k("back_open", has_goals, c) for c in (True, False)}
         self._absorb = k("absorb")
         self._fwd = {False: k("fwd_step", False), True: k("fwd_step", True)}
         self._renew = k("renew_back")
@@ -452,11 +462,12 @@ class GridSteps:
     def absorb(self, zp, o, inv_m, o_out):
         self._absorb(zp, o, inv_m, o_out, self.Wp)
 
-    def back_open(self, zp, E, E_out, pen, goal_block, gfac, out, o=None, inv_m=None, o_out=None):
-        """(``o``, ``inv_m``, ``o_out``: absorb in the same pass; None when done before.)"""
+    def back_open(self, zp, E, E_out, pen, goal_block, gfac, out, o=None, inv_m=None, o_out=None, check=True):
+        """(``o``, ``inv_m``, ``o_out``: absorb in the same pass; None when done before.
+        ``check``: the new weights' range too, :func:`back_open`.)"""
         planes = list(E_out.unbind(0)) if self.compiled else E_out
-        return self._back_open(
-            zp, E, planes, pen, goal_block, gfac, out, o, inv_m, o_out, self.moves, self.Wp
+        return self._back_open[check](
+            zp, E, planes, pen, goal_block, gfac, out, o, inv_m, o_out, self.moves, self.Wp, check
         )
 
     def back_steps(self, zp, E, inv_m, pen, outs):

@@ -160,11 +160,13 @@ def back_head(zp, E, inv_m, pen, goal_block, gfac, out, offs, i0: int, base: int
     return _finish(y, goal_block, gfac, pen, out, base, L)
 
 
-def open_head(zp, E, E_out, pen, goal_block, gfac, out, offs, i0: int, base: int, e0: int, L: int):
+def open_head(
+    zp, E, E_out, pen, goal_block, gfac, out, offs, i0: int, base: int, e0: int, L: int, check: bool = True
+):
     """A block's first step on one heading (the grid's ``back_open``; the offsets are absorbed
     apart, :func:`absorb_flat`): E_new_i(s) = E_i(s) Y_{t+1}(end of i) / Y_{t+1}(s) into ``E_out``,
     Y_t = sum_i E_new_i (+ goals). Returns (max, min over states, smallest nonzero and largest new
-    weight) per map."""
+    weight) per map (``check=False``: None for the last two, the weights' range unchecked)."""
     z = zp.narrow(-1, base, L)
     rinv = torch.where(z > 0, 1.0 / z, torch.zeros_like(z))
     es = [E[i0 + n].narrow(-1, e0, L) * zp.narrow(-1, off, L) * rinv for n, off in enumerate(offs)]
@@ -172,8 +174,11 @@ def open_head(zp, E, E_out, pen, goal_block, gfac, out, offs, i0: int, base: int
     y = emax = emin = None
     for e in es:
         y = _fold(y, e, torch.add)
-        emax = _fold(emax, e.amax(-1), torch.maximum)
-        emin = _fold(emin, torch.where(e > 0, e, torch.full_like(e, float("inf"))).amin(-1), torch.minimum)
+        if check:
+            emax = _fold(emax, e.amax(-1), torch.maximum)
+            emin = _fold(
+                emin, torch.where(e > 0, e, torch.full_like(e, float("inf"))).amin(-1), torch.minimum
+            )
     mx, mn = _finish(y, goal_block, gfac, pen, out, base, L)
     return mx, mn, emin, emax
 
@@ -287,7 +292,7 @@ class LatticeSteps:
     def absorb(self, zp, o, inv_m, o_out):
         self._kernel(absorb_flat)(zp, o, inv_m, o_out)
 
-    def back_open(self, zp, E, E_out, pen, goal_block, gfac, out, o=None, inv_m=None, o_out=None):
+    def back_open(self, zp, E, E_out, pen, goal_block, gfac, out, o=None, inv_m=None, o_out=None, check=True):
         if o is not None:  # the offsets first, in one pass of their own
             self.absorb(zp, o, inv_m, o_out)
         mx, mn, emin, emax = [], [], [], []
@@ -297,13 +302,15 @@ class LatticeSteps:
                 mx.append(a)
                 mn.append(b)
                 continue
-            fn = self._kernel(open_head, len(offs), goal_block is None)
-            a, b, c, d = fn(zp, E, E_out, pen, goal_block, gfac, out, offs, i0, base, self.e0, self.L)
+            fn = self._kernel(open_head, len(offs), goal_block is None, check)
+            a, b, c, d = fn(zp, E, E_out, pen, goal_block, gfac, out, offs, i0, base, self.e0, self.L, check)
             mx.append(a)
             mn.append(b)
             emin.append(c)
             emax.append(d)
         mx, ratio = _head_norms(torch.stack(mx).amax(0), torch.stack(mn).amin(0))
+        if not check:
+            return mx, ratio, None, None
         if not emin:  # no moves at all: no weights to check
             emin = emax = [torch.ones_like(mx)]
         return mx, ratio, torch.stack(emin).amin(0), torch.stack(emax).amax(0)

@@ -465,13 +465,18 @@ class _Recursion:
                     zf, of = self.flat(zp), self.flat(out)
                     if kept_weights is not None:
                         spare = self.empty_weights()
+                    # The new weights' range is checked where the forward pass will walk them
+                    # back (a weight below the normal floats would return with its rounding
+                    # multiplied up); kept weights are read as they are, and an infinite or NaN
+                    # one shows in m (y >= every weight), so in L_t's finiteness check.
+                    check = main and kept_weights is None
                     m, ratio, wlow, whigh = steps.back_open(
-                        zf, weights, spare, self.pen, goal_block, gfac, of, *absorbing
+                        zf, weights, spare, self.pen, goal_block, gfac, of, *absorbing, check=check
                     )
                     weights, spare = spare, weights
                     if kept_weights is not None:
                         kept_weights[j] = weights
-                    if main:  # every weight a normal float (NaN/inf show in the max)
+                    if check:  # every weight a normal float (NaN/inf show in the max)
                         ok &= (wlow >= torch.finfo(dtype).tiny) & torch.isfinite(whigh)
                 else:
                     m, ratio = steps.back_step(
