@@ -16,7 +16,7 @@ def fresh_pool():
     ws.clear()
     yield
     ws.clear()
-    ws.set_limit(2 << 30)
+    ws.set_limit(ws._default_limit())
 
 
 def test_a_freed_buffer_is_reused_and_a_held_one_is_not():

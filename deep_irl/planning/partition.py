@@ -736,16 +736,19 @@ def memory_stride(recursion: _Recursion, memory_gb: float | None) -> int | None:
 
 def keeps_block_weights(recursion: _Recursion, memory_gb: float | None) -> bool:
     """Whether the stored recursion also keeps every block's edge weights (the kernels' path):
-    where they fit the budget beside the slices (always without a budget). The forward pass then
-    reads them instead of renewing the weights back at each block boundary, a pass that reads
-    and writes every weight plane (some 8% of a plan's time on a 128 x 128 grid, measured)."""
+    where they fit the budget beside the slices, and the buffer pool too
+    (:func:`deep_irl.planning.workspace.limit`: buffers beyond it are fresh in every plan, and
+    faulting in a fresh buffer's pages costs more than renewing the weights, measured on a pose
+    lattice). The forward pass then reads them instead of renewing the weights back at each
+    block boundary, a pass that reads and writes every weight plane (some 8% of a plan's time
+    on a 128 x 128 grid, measured)."""
     if not recursion.fused:
         return False
-    if memory_gb is None:
-        return True
     blocks = recursion.T // BLOCK + 1
     w = recursion.base.numel() * recursion.base.element_size()
-    return (recursion.T + 1) * _step_bytes(recursion) + blocks * w <= memory_gb * GIB
+    need = (recursion.T + 1) * _step_bytes(recursion) + blocks * w
+    cap = ws.limit() if memory_gb is None else min(ws.limit(), memory_gb * GIB)
+    return need <= cap
 
 
 def plan(

@@ -11,20 +11,33 @@ A buffer is free when nothing but the pool holds its storage: every tensor hande
 of a pooled base, and a view of that view (a slice a caller kept) holds the storage too, so
 memory reached from anywhere is never handed out twice. Contents of a reused buffer are
 whatever was there (the semantics of ``torch.empty``). The pool holds at most :func:`set_limit`
-bytes (default 2 GiB) once its buffers are free, the least recently used dropped first (a plan
-larger than that still gets its buffers, and the pool keeps the most recent); :func:`clear`
-drops them all.
+bytes (default: a quarter of the machine's memory, 2 GiB where it cannot be read; 6 GiB on a
+24 GiB machine) once its buffers are free, the least recently used dropped first (a plan larger
+than that still gets its buffers, and the pool keeps the most recent); :func:`clear` drops them
+all. What it holds is free memory of past plans kept for the next ones, up to the limit above
+what a process uses otherwise (where plans change shape, ``set_limit`` lower trades speed for it).
 """
 
 from __future__ import annotations
 
+import os
 import threading
 from collections import OrderedDict
 
 import torch
 
 _LOCK = threading.Lock()
-_LIMIT = 2 << 30
+
+
+def _default_limit() -> int:
+    """A quarter of the machine's physical memory (2 GiB where it cannot be read)."""
+    try:
+        return os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE") // 4
+    except (AttributeError, ValueError, OSError):
+        return 2 << 30
+
+
+_LIMIT = _default_limit()
 _ENABLED = hasattr(torch._C, "_storage_Use_Count")
 # (dtype, numel) -> {id: (base, use count of the base held by the pool alone)}, each bucket in
 # order of last use (least recent first: where a free buffer is found first)
@@ -119,6 +132,11 @@ def set_limit(nbytes: int) -> None:
     with _LOCK:
         _LIMIT = int(nbytes)
         _evict(0)
+
+
+def limit() -> int:
+    """The most bytes of pooled buffers kept for reuse (:func:`set_limit`)."""
+    return _LIMIT
 
 
 def clear() -> None:
