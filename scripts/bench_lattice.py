@@ -156,6 +156,8 @@ def run(args) -> dict:
             loss.backward()
             return r.grad
 
+        forward()
+        fwd_grad()  # untimed: the first full-size calls fill the buffer pool (fresh pages fault in)
         # one round = the floor (with --floor), the forward, the forward + gradient, timed back to
         # back: this VM's speed drifts by up to 1.5x over minutes, so a ratio to the floor is the
         # median of the per-round ratios (as in bench_planner --floor)
