@@ -539,7 +539,7 @@ class ZState:
     ``mdp.pad_states``. Off the states the slices hold 0 (1 at T on lattices and tables, where no
     weight reads them). ``stride``: None when every slice is kept, else the steps between
     checkpoints. ``block_weights``: every block's edge weights by block (the stored recursion on
-    the kernels' path, where they fit the memory budget), else None (the forward pass renews
+    the kernels' path, where they fit the memory budget and the buffer pool), else None (the forward pass renews
     them back block by block).
     """
 
