@@ -32,6 +32,8 @@ driving:            # lattice (highway) runs: closed-loop driving in highway-env
                     # policy); null: the run's own driving.choice (experiment=highway_drivers: greedy), else greedy
   collision_cost: null   # fixed cost per step in a predicted collision node added to the learned reward; null:
                     # the run's own driving.collision_cost (experiment=highway_drivers: 10), else 0
+  temperature: null  # with choice=sample: draw from the MaxEnt policy sharpened to p^(1/temperature); null: the
+                    # run's own driving.temperature, else 1 (the policy itself)
   style: null       # the expert baseline: idm | aggressive | defensive | vi; null: the dataset's meta.style (else vi)
   baselines: [expert, bc, speed_risk, idle, random]   # also: caution (plan with -risk only). With expert: every policy's headway W1, lane-change gap and agreement to it; bc: behaviour cloning fitted on the run's training split
   record: true      # one episode of the learned policy as a TensorBoard video

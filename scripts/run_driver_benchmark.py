@@ -103,8 +103,8 @@ def make_policy(kind: str, style: str, seed: int, settings, runs_dir: str):
             len(DRIVER_FEATURE_NAMES),
             feature_names=list(DRIVER_FEATURE_NAMES),
         )
-        choice, cost = learned_driving(OmegaConf.create(preset_driving()), run_cfg)
-        return TTCPlanner(reward_fn(model), settings, choice=choice, collision_cost=cost), model
+        learned = learned_driving(OmegaConf.create(preset_driving()), run_cfg)
+        return TTCPlanner(reward_fn(model), settings, **learned), model
     if kind == "bc":
         from deep_irl.eval.driving import ClassifierPolicy
 
@@ -116,7 +116,7 @@ def make_policy(kind: str, style: str, seed: int, settings, runs_dir: str):
 
 @functools.cache
 def preset_driving() -> dict:
-    """The preset's driving block (experiment=highway_drivers: choice, collision_cost): every
+    """The preset's driving block (experiment=highway_drivers: choice, collision_cost, temperature): every
     learned cell is driven with it, whatever the run recorded, and keyed by it."""
     from omegaconf import OmegaConf
 
@@ -172,10 +172,10 @@ def cell_path(job: dict) -> Path:
     if (
         job["kind"] == "learned"
     ):  # the preset's driving block (experiment=highway_drivers) is part of the cell
-        from deep_irl.app.train import compose_config
-
-        d = compose_config(["experiment=highway_drivers"]).driving
-        key += f"_p{d.choice}{float(d.collision_cost):g}_labels-layer"
+        d = preset_driving()
+        t = d.get("temperature")
+        temp = "" if t is None or float(t) == 1.0 else f"t{float(t):g}"
+        key += f"_p{d['choice']}{float(d['collision_cost']):g}{temp}_labels-layer"
     return Path(job["runs_dir"]) / "cells" / f"{key}.pkl"
 
 

@@ -64,9 +64,11 @@ def train(out: Path, style: str, seed: int, extra: list[str]) -> None:
 
 def learned_kind(args) -> str:
     """The learned cells' name: ``learned`` with the run's own driving settings, else the override."""
-    if args.choice is None and args.collision_cost is None:
+    temperature = getattr(args, "temperature", None)
+    if args.choice is None and args.collision_cost is None and temperature is None:
         return "learned"
-    return f"learned-{args.choice or 'own'}-c{'own' if args.collision_cost is None else args.collision_cost}"
+    kind = f"learned-{args.choice or 'own'}-c{'own' if args.collision_cost is None else args.collision_cost}"
+    return kind if temperature is None else f"{kind}-t{temperature:g}"
 
 
 def cell_path(out: Path, kind: str, style: str, seed: int, density: float, args) -> Path:
@@ -75,7 +77,7 @@ def cell_path(out: Path, kind: str, style: str, seed: int, density: float, args)
 
 def drive_cell(job) -> str:
     """Drive one cell in a worker process; writes its JSON (every episode's headways kept)."""
-    out, kind, style, seed, density, eval_seed, episodes, choice, cost = job
+    out, kind, style, seed, density, eval_seed, episodes, choice, cost, temperature = job
     import torch
 
     torch.set_num_threads(1)
@@ -95,8 +97,10 @@ def drive_cell(job) -> str:
         from deep_irl.app.evaluate import learned_driving
 
         model, run_cfg = load_trained(rd, len(names), feature_names=names)
-        choice, cost = learned_driving(OmegaConf.create({"choice": choice, "collision_cost": cost}), run_cfg)
-        policy = TTCPlanner(reward_fn(model), settings, choice=choice, collision_cost=cost)
+        learned = learned_driving(
+            OmegaConf.create({"choice": choice, "collision_cost": cost, "temperature": temperature}), run_cfg
+        )
+        policy = TTCPlanner(reward_fn(model), settings, **learned)
     elif kind == "bc":
         from deep_irl.app.common import load_splits
         from deep_irl.training.bc import train_classifier
@@ -109,9 +113,7 @@ def drive_cell(job) -> str:
         policy = baseline_policy(kind, settings, style, 0, feature_names=names)
     res = drive_policy(policy, episodes, seed=eval_seed, settings=settings)
     path = Path(out) / "cells" / f"{kind}_{style}_s{seed}_d{density}_e{eval_seed}x{episodes}.json"
-    res["policy"] = (
-        {"kind": kind, "choice": choice, "collision_cost": cost} if kind.startswith("learned") else kind
-    )
+    res["policy"] = {"kind": kind, **learned} if kind.startswith("learned") else kind
     tmp = path.with_suffix(".tmp")
     tmp.write_text(json.dumps(res))
     tmp.replace(path)
@@ -218,6 +220,7 @@ def render(summary: dict, args) -> str:
         f"{args.episodes} --densities {' '.join(map(str, summary['densities']))}"
         + (f" --choice {args.choice}" if args.choice else "")
         + (f" --collision-cost {args.collision_cost:g}" if args.collision_cost is not None else "")
+        + (f" --temperature {args.temperature:g}" if getattr(args, "temperature", None) is not None else "")
         + " --workers 2`.",
         "",
         head,
@@ -288,6 +291,9 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument(
         "--collision-cost", type=float, default=None, help="override the runs' driving.collision_cost"
     )
+    ap.add_argument(
+        "--temperature", type=float, default=None, help="override the runs' driving.temperature (with sample)"
+    )
     ap.add_argument("--out", default=str(ROOT / "outputs" / "driver_seeds"))
     ap.add_argument("--render", action="store_true", help="only summarise the cells driven so far")
     args = ap.parse_args(argv)
@@ -298,7 +304,7 @@ def main(argv: list[str] | None = None) -> None:
             for seed in args.seeds:
                 train(out, style, seed, args.train)
         jobs = []
-        tail = (args.eval_seed, args.episodes, args.choice, args.collision_cost)
+        tail = (args.eval_seed, args.episodes, args.choice, args.collision_cost, args.temperature)
         for d in args.densities:
             jobs.append((str(out), "speed_risk", "any", 0, d, *tail))
             for style in args.styles:

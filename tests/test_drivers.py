@@ -471,14 +471,15 @@ def test_learned_driving_settings_come_from_the_command_then_the_run():
 
     from deep_irl.app.evaluate import learned_driving
 
-    run = OmegaConf.create({"driving": {"choice": "sample", "collision_cost": 10.0}})
-    unset = OmegaConf.create({"choice": None, "collision_cost": None})
-    assert learned_driving(unset, run) == ("sample", 10.0)
-    assert learned_driving(OmegaConf.create({"choice": "greedy", "collision_cost": 0}), run) == (
-        "greedy",
-        0.0,
-    )
-    assert learned_driving(unset, OmegaConf.create({})) == ("greedy", 0.0)  # runs from before the block
+    run = OmegaConf.create({"driving": {"choice": "sample", "collision_cost": 10.0, "temperature": 0.5}})
+    unset = OmegaConf.create({"choice": None, "collision_cost": None, "temperature": None})
+    assert learned_driving(unset, run) == {"choice": "sample", "collision_cost": 10.0, "temperature": 0.5}
+    given = OmegaConf.create({"choice": "greedy", "collision_cost": 0, "temperature": 2})
+    assert learned_driving(given, run) == {"choice": "greedy", "collision_cost": 0.0, "temperature": 2.0}
+    before = {"choice": "greedy", "collision_cost": 0.0, "temperature": 1.0}
+    assert learned_driving(unset, OmegaConf.create({})) == before  # runs from before the block
+    old_run = OmegaConf.create({"driving": {"choice": "greedy", "collision_cost": 10.0}})
+    assert learned_driving(unset, old_run)["temperature"] == 1.0  # runs from before the temperature
 
 
 def test_eval_refuses_a_bad_driving_choice_or_cost():
@@ -486,6 +487,8 @@ def test_eval_refuses_a_bad_driving_choice_or_cost():
 
     assert EVAL_RULES["driving.choice"]("argmax") and EVAL_RULES["driving.choice"]("sample") is None
     assert EVAL_RULES["driving.collision_cost"](-1.0) and EVAL_RULES["driving.collision_cost"](None) is None
+    assert EVAL_RULES["driving.temperature"](0.0) and EVAL_RULES["driving.temperature"](-1.0)
+    assert EVAL_RULES["driving.temperature"](0.5) is None and EVAL_RULES["driving.temperature"](None) is None
 
 
 def test_caution_baseline_plans_with_minus_risk_only():

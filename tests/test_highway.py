@@ -287,6 +287,28 @@ def test_sampling_planner_draws_from_the_maxent_root_policy(fast_env):
         TTCPlanner(_speed_minus_risk, choice="argmax")
 
 
+def test_a_colder_draw_is_the_root_policy_sharpened(fast_env):
+    """temperature t: the draw is from p^(1/t) renormalised (0 stays 0), the soft Q-values'
+    softmax at t; 1 is the policy itself, and a cold draw keeps the policy's mode."""
+    from deep_irl.envs.policies import root_policy, sharpened
+
+    lat = build_lattice(fast_env)
+    p = root_policy(lat, _speed_minus_risk(lat.features).astype(np.float64))
+    q = sharpened(p, 0.5)
+    ref = np.where(p > 0, p**2, 0.0) / np.sum(p**2)
+    np.testing.assert_allclose(q, ref, rtol=1e-12, atol=0)
+    assert np.array_equal(q > 0, p > 0) and sharpened(p, 1.0) is p
+    assert int(np.argmax(sharpened(p, 0.01))) == int(np.argmax(p)) and sharpened(p, 0.01).max() > 0.99
+    planner = TTCPlanner(_speed_minus_risk, choice="sample", temperature=0.5)
+    planner.reset(3)
+    draws = [planner.decide(fast_env).action for _ in range(400)]
+    np.testing.assert_allclose(np.bincount(draws, minlength=5) / 400, q, atol=0.08)
+    np.testing.assert_allclose(np.exp(planner.last.q), q, rtol=1e-12)
+    for bad in (0.0, -1.0, float("inf"), float("nan")):
+        with pytest.raises(ValueError, match="temperature must be a finite number > 0"):
+            TTCPlanner(_speed_minus_risk, choice="sample", temperature=bad)
+
+
 def test_collision_cost_is_subtracted_on_predicted_collision_nodes(fast_env):
     lat = build_lattice(fast_env)
     base = TTCPlanner(_speed_minus_risk).reward(lat)

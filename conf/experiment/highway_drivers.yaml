@@ -10,6 +10,8 @@ driving:               # how deep-irl-eval drives this run's reward (its driving
                        # default to these; docs/highway_results.md, "Safe on every seed")
   choice: greedy       # the best root action (sample: a draw from the MaxEnt policy, measured less safe)
   collision_cost: 10.0 # a fixed cost per step in a predicted collision node, added to the learned reward
+  temperature: 1.0     # with choice=sample: draw from the policy sharpened to p^(1/temperature) (0.5 recovers the
+                       # drivers' lane changes but crashed one seed 4 times in 40: docs/highway_results.md)
 planner:
   horizon: 10          # the lattice's time layers (horizon_s 10 at 1 s per step)
   align: start         # a decision is made at the root, step 0, and planned over the whole lattice

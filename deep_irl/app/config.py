@@ -147,6 +147,7 @@ TRAIN_RULES: dict[str, Rule] = {
     "data.style": one_of(*STYLES),
     "driving.choice": one_of(*CHOICES),
     "driving.collision_cost": number(0.0),
+    "driving.temperature": number(0.0, lo_open=True),
     "data.densities": positive_list_or_null,
     "model.hidden": integer(1),
     "model.depth": integer(0),
@@ -211,6 +212,7 @@ EVAL_RULES: dict[str, Rule] = {
     "driving.style": one_of(None, *STYLES),
     "driving.choice": one_of(None, *CHOICES),
     "driving.collision_cost": number(0.0, nullable=True),
+    "driving.temperature": number(0.0, lo_open=True, nullable=True),
 }
 
 

@@ -119,14 +119,22 @@ def driving_settings(d: DictConfig, ds: TTCLatticeDataset):
     return settings, str(d.get("style") or meta.get("style") or "vi")
 
 
-def learned_driving(d: DictConfig, run_cfg: DictConfig) -> tuple[str, float]:
-    """(choice, collision_cost) of the learned reward's planner: ``driving.choice`` /
-    ``driving.collision_cost`` (checked by EVAL_RULES), else the run's own (``driving`` of its
-    experiment), else greedy and 0."""
+def learned_driving(d: DictConfig, run_cfg: DictConfig) -> dict:
+    """The learned reward's planner settings, :class:`~deep_irl.envs.policies.TTCPlanner`'s
+    ``choice``, ``collision_cost`` and ``temperature``: each from ``driving.<key>`` (checked by
+    EVAL_RULES), else the run's own (``driving`` of its experiment), else greedy, 0 and 1."""
     own = run_cfg.get("driving") or {}
-    choice = d.get("choice") or own.get("choice") or "greedy"
-    cost = d.get("collision_cost")
-    return str(choice), float(own.get("collision_cost", 0.0) if cost is None else cost)
+
+    def pick(key: str, default):
+        value = d.get(key)
+        value = own.get(key) if value is None else value
+        return default if value is None else value
+
+    return {
+        "choice": str(pick("choice", "greedy")),
+        "collision_cost": float(pick("collision_cost", 0.0)),
+        "temperature": float(pick("temperature", 1.0)),
+    }
 
 
 def drive(model, ds: TTCLatticeDataset, cfg: DictConfig, run_dir: Path, run_cfg: DictConfig) -> dict:
@@ -159,8 +167,11 @@ def drive(model, ds: TTCLatticeDataset, cfg: DictConfig, run_dir: Path, run_cfg:
 
         log.info("fitting behaviour cloning on the run's training split (seed %d)", int(run_cfg.seed))
         classifier = train_classifier(load_splits(run_cfg)[0], seed=int(run_cfg.seed))
-    choice, collision_cost = learned_driving(d, run_cfg)
-    log.info("the learned reward drives with choice=%s, collision_cost=%g", choice, collision_cost)
+    learned = learned_driving(d, run_cfg)
+    log.info(
+        "the learned reward drives with %s",
+        ", ".join(f"{k}={v:g}" if isinstance(v, float) else f"{k}={v}" for k, v in learned.items()),
+    )
     results = driving.closed_loop(
         model,
         int(d.episodes),
@@ -170,8 +181,7 @@ def drive(model, ds: TTCLatticeDataset, cfg: DictConfig, run_dir: Path, run_cfg:
         settings=settings,
         style=style,
         classifier=classifier,
-        choice=choice,
-        collision_cost=collision_cost,
+        **learned,
     )
     flat = {
         f"driving/{p}/{k}": v
@@ -186,9 +196,7 @@ def drive(model, ds: TTCLatticeDataset, cfg: DictConfig, run_dir: Path, run_cfg:
     logger.figure("reward/per_feature", driving.reward_feature_figure(model, ds), 0)
     if d.record:
         log.info("recording one episode of the learned policy")
-        frames = driving.record_learned_episode(
-            model, seed=seed, settings=settings, choice=choice, collision_cost=collision_cost
-        )
+        frames = driving.record_learned_episode(model, seed=seed, settings=settings, **learned)
         logger.video("driving/learned_episode", frames, 0)
         flat["driving/recorded_frames"] = int(len(frames))
     logger.close()

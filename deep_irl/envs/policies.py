@@ -7,7 +7,8 @@ method, called after every step (a driver model's decision is only known then). 
 * :class:`TTCPlanner`: builds the TTC lattice at every decision, plans on it over the lattice's
   finite horizon for a node reward and takes a root action: the best one (hard value iteration,
   ``choice="greedy"``) or one drawn from the MaxEnt policy of that reward (soft value iteration,
-  ``choice="sample"``: the model a learned reward was fitted as). ``reward_fn(features (S, F)) ->
+  ``choice="sample"``: the model a learned reward was fitted as; ``temperature`` < 1 sharpens the
+  draw towards the best action). ``reward_fn(features (S, F)) ->
   (S,)`` is where a learned reward plugs in, with an optional fixed ``collision_cost`` per step
   in a predicted collision node; ``reward_fn=None`` plans with the environment's own lattice
   reward: that is the expert (:func:`expert_policy`).
@@ -116,6 +117,16 @@ def root_policy(lattice: TTCLattice, reward: np.ndarray) -> np.ndarray:
     return p / p.sum()
 
 
+def sharpened(p: np.ndarray, temperature: float) -> np.ndarray:
+    """``p ** (1 / temperature)`` renormalised (0 stays 0): a policy at another temperature."""
+    if temperature == 1.0:
+        return p
+    with np.errstate(divide="ignore"):
+        lp = np.log(p) / temperature
+    q = np.exp(lp - lp.max())
+    return q / q.sum()
+
+
 class TTCPlanner:
     """Plan on the TTC lattice at every step.
 
@@ -125,6 +136,13 @@ class TTCPlanner:
         settings: lattice horizon and time step (env id and config are the caller's).
         choice: ``"greedy"`` (the best root action) or ``"sample"`` (a draw from the MaxEnt
             policy at the root, :func:`root_policy`; seeded per episode by :meth:`reset`).
+        temperature: with ``"sample"``, the draw is from the root policy sharpened to
+            ``p(a)^(1/temperature)`` (renormalised: the soft Q-values' softmax at that
+            temperature). 1: the MaxEnt policy itself; towards 0: the soft-greedy action. Why:
+            the argmax takes the drivers' rarer decisions (lane changes) far less often than they
+            do, and the policy itself also draws the actions it gives a small probability at
+            every step; at 0.5 a 0.4 / 0.6 choice stays a draw (0.31 / 0.69) while a 0.05 one
+            nearly vanishes (docs/highway_results.md, "Safe on every seed"). Greedy ignores it.
         collision_cost: a fixed cost per step in a predicted collision node (the ``collision``
             feature), subtracted from ``reward_fn``'s reward (0: none). Why: the drivers never
             crash, so their decisions seldom weigh a predicted collision against anything and a
@@ -139,16 +157,20 @@ class TTCPlanner:
         settings: HighwaySettings = EXPERT_SETTINGS,
         choice: str = "greedy",
         collision_cost: float = 0.0,
+        temperature: float = 1.0,
         seed: int = 0,
     ):
         if choice not in CHOICES:
             raise ValueError(f"choice must be one of {', '.join(CHOICES)}, got {choice!r}")
         if not (np.isfinite(collision_cost) and collision_cost >= 0):
             raise ValueError(f"collision_cost must be a finite cost >= 0, got {collision_cost}")
+        if not (np.isfinite(temperature) and temperature > 0):
+            raise ValueError(f"temperature must be a finite number > 0, got {temperature}")
         self.reward_fn = reward_fn
         self.settings = settings
         self.choice = choice
         self.collision_cost = float(collision_cost)
+        self.temperature = float(temperature)
         self.rng = np.random.default_rng(seed)
         self.last: Decision | None = None
 
@@ -178,13 +200,14 @@ class TTCPlanner:
 
     def decide(self, env: Any) -> Decision:
         """Build the lattice, plan, and return the decision (also kept in ``self.last``); with
-        ``choice="sample"`` its ``q`` holds the log-policy at the root instead of hard Q-values."""
+        ``choice="sample"`` its ``q`` holds the log-policy drawn from (at ``temperature``) at the
+        root instead of hard Q-values."""
         lat = self.lattice(env)
         reward = self.reward(lat)
         if self.choice == "greedy":
             self.last = plan_root(lat, reward)
         else:
-            p = root_policy(lat, reward)
+            p = sharpened(root_policy(lat, reward), self.temperature)
             with np.errstate(divide="ignore"):
                 self.last = Decision(int(self.rng.choice(len(p), p=p)), lat, np.log(p))
         return self.last

@@ -417,20 +417,24 @@ def closed_loop(
     classifier=None,
     choice: str = "greedy",
     collision_cost: float = 0.0,
+    temperature: float = 1.0,
 ) -> dict:
     """Drive ``episodes`` seeded episodes with each policy; returns {policy: metrics} (crash rate,
     mean return under the env's reward, mean speed, right-lane share, lane changes per km, ...;
     :func:`drive_policy`). ``settings``: the environment (None: the VI expert's);
     ``style``: whose driver model the ``expert`` baseline is; ``classifier``: the behaviour
-    cloning model the ``bc`` baseline drives; ``choice`` and ``collision_cost``: how the learned
-    reward's planner picks its action and its fixed collision cost (:class:`TTCPlanner`). With the expert among the baselines every policy
+    cloning model the ``bc`` baseline drives; ``choice``, ``collision_cost`` and ``temperature``:
+    how the learned reward's planner picks its action, its fixed collision cost and the draw's
+    temperature (:class:`TTCPlanner`). With the expert among the baselines every policy
     also gets its ``headway_w1``, ``lane_change_gap`` (:func:`against_expert`) and ``agreement``
     with the expert's decisions on the expert's own states (:func:`agreement`)."""
     from deep_irl.envs.demos import STYLES, RecordingExpert
 
     settings = EXPERT_SETTINGS if settings is None else settings
     policies = {
-        "learned": TTCPlanner(reward_fn(model), settings, choice=choice, collision_cost=collision_cost)
+        "learned": TTCPlanner(
+            reward_fn(model), settings, choice=choice, collision_cost=collision_cost, temperature=temperature
+        )
     }
     for name in baselines:
         if name == "bc":
@@ -457,11 +461,18 @@ def closed_loop(
 
 
 def record_learned_episode(
-    model: RewardNet, seed: int = 1000, settings=None, choice: str = "greedy", collision_cost: float = 0.0
+    model: RewardNet,
+    seed: int = 1000,
+    settings=None,
+    choice: str = "greedy",
+    collision_cost: float = 0.0,
+    temperature: float = 1.0,
 ) -> np.ndarray:
     """(T, H, W, 3) uint8 frames of one episode driven by the learned reward."""
     settings = EXPERT_SETTINGS if settings is None else settings
-    policy = TTCPlanner(reward_fn(model), settings, choice=choice, collision_cost=collision_cost)
+    policy = TTCPlanner(
+        reward_fn(model), settings, choice=choice, collision_cost=collision_cost, temperature=temperature
+    )
     return record_episode(policy, seed=seed, settings=settings)
 
 
