@@ -37,6 +37,19 @@ def test_a_freed_buffer_is_reused_and_a_held_one_is_not():
     assert ws.pooled_bytes()[0] == 3 * 20 * 4  # b, the buffer under kept, d
 
 
+def test_long_lived_buffers_do_not_hide_the_free_ones():
+    """A checkpointed plan keeps a few buffers for the whole plan (its checkpoints) while it
+    recomputes segments beside them in buffers of the same size: the segments' buffers must be
+    reused, not the pool grown by one buffer per request (which made it grow to its limit)."""
+    kept = [ws.empty((8, 8), torch.float32, "cpu") for _ in range(40)]  # long-lived, in front
+    for _ in range(50):  # segment after segment, each freed before the next
+        seg = [ws.empty((8, 8), torch.float32, "cpu") for _ in range(3)]
+        del seg
+    used, free = ws.pooled_bytes()
+    assert used == len(kept) * 64 * 4
+    assert free == 3 * 64 * 4  # the first segment's three buffers, reused by every later one
+
+
 def test_offsets_dtypes_and_sizes():
     x = ws.empty((3, 4), torch.float64, "cpu", offset=16)
     assert x.storage_offset() == 16 and x.dtype == torch.float64 and x._base is None

@@ -43,7 +43,7 @@ _ENABLED = hasattr(torch._C, "_storage_Use_Count")
 # order of last use (least recent first: where a free buffer is found first)
 _POOL: dict[tuple[torch.dtype, int], OrderedDict[int, tuple[torch.Tensor, int]]] = {}
 _BYTES = [0]  # every pooled buffer's bytes, in use or free
-_LOOK = 4  # buffers looked at per bucket and request
+_LOOK = 64  # buffers looked at per bucket and request (those in use then go to the back)
 
 
 def _use_count(base: torch.Tensor) -> int:
@@ -52,15 +52,27 @@ def _use_count(base: torch.Tensor) -> int:
 
 def _take(bucket: OrderedDict) -> torch.Tensor | None:
     """A free buffer of ``bucket`` (marked as just used), or None. Only the least recently used
-    few are looked at: free buffers gather there, and a bucket whose front is in use (a plan
-    alive beside the one asking) is a miss, not a scan of hundreds."""
+    ``_LOOK`` are looked at: free buffers gather there, and a bucket whose front is in use (a
+    plan alive beside the one asking) is a miss, not a scan of hundreds. The buffers looked at
+    and in use go to the back: a long-lived buffer (a checkpoint kept for a whole plan while
+    segments are recomputed beside it) must not stand in front of the free ones, or every
+    request misses and the pool grows to its limit (measured on the warehouse map, T = 1024:
+    6.0 GiB peak and 84 s with four buffers looked at and none moved, 2.2 GiB and 44 s moved)."""
+    busy = []
+    found = None
     for i, (key, (base, alone)) in enumerate(bucket.items()):
         if i == _LOOK:
             break
         if _use_count(base) == alone:
-            bucket.move_to_end(key)
-            return base
-    return None
+            found = key
+            break
+        busy.append(key)
+    for key in busy:
+        bucket.move_to_end(key)
+    if found is None:
+        return None
+    bucket.move_to_end(found)
+    return bucket[found][0]
 
 
 def empty(shape: tuple[int, ...], dtype: torch.dtype, device, offset: int = 0) -> torch.Tensor:
