@@ -57,7 +57,7 @@ def _take(bucket: OrderedDict) -> torch.Tensor | None:
     and in use go to the back: a long-lived buffer (a checkpoint kept for a whole plan while
     segments are recomputed beside it) must not stand in front of the free ones, or every
     request misses and the pool grows to its limit (measured on the warehouse map, T = 1024:
-    6.0 GiB peak and 84 s with four buffers looked at and none moved, 2.2 GiB and 44 s moved)."""
+    6.0 GiB peak and 84 s with four looked at and none moved; 1.7 GiB and 45 s now)."""
     busy = []
     found = None
     for i, (key, (base, alone)) in enumerate(bucket.items()):
